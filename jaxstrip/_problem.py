@@ -1,0 +1,314 @@
+"""The discrete problem of the local formulation: unknowns, clamp elimination, the augmented
+Lagrangian, and its Hessian assembled from point Hessians.
+
+Full control values x = (G, E, d0): centre line G (n, 3), width vector field E (n, 3), ruling
+angle d0 (n,).  The clamps are eliminated, not penalised: for a clamped B-spline the end point is
+the first control point and the end tangent is parallel to the second minus the first, so
+
+    G_0 = P_start,  G_1 = P_start + alpha_0 t_start,  G_{n-2} = P_end - alpha_1 t_end,  G_{n-1} = P_end,
+    E_0 = e_start,  E_{n-1} = e_end,  d0_0 = d0_{n-1} = 0 (when the clamp fixes the ruling).
+
+The free unknowns z are the interior control values and the two tangent lengths alpha.  x is affine
+in z: x = T z + b(clamps), and T is a gather with 3 entries per column (``_Layout``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._basis import Basis, make_basis
+from ._energy import N_LOCAL, local_values, point_quantities, point_quantities_batched
+from ._scene import Discretisation, Model
+
+__all__ = ["SceneData", "Problem", "make_problem"]
+
+# Weights of the gauge terms, in units of B / L.  They select one representative of each physical
+# state (|E| = 1, E normal to t; |gamma_u| = 1) and vanish to discretisation accuracy at a solution;
+# their values were chosen by the conditioning study in docs/convergence.md.
+GAUGE_WEIGHT = 1e2
+PARAMETRISATION_WEIGHT = 1e3
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=[
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class SceneData:
+    """A scene in dimensionless form: lengths / L, start clamp at the origin."""
+
+    wbar: jax.Array  # half width / L
+    kg0: jax.Array  # reference geodesic curvature * L
+    p0: jax.Array
+    t0: jax.Array
+    e0: jax.Array
+    p1: jax.Array
+    t1: jax.Array
+    e1: jax.Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """Static description of the discrete problem (hashable by identity; cached per settings)."""
+
+    disc: Discretisation
+    model: Model
+    basis: Basis
+    n_free: int
+    n_constraints: int
+    gather_idx: np.ndarray  # (n_free, 3) full indices of each free unknown's column of T
+    interior_gamma: np.ndarray
+    interior_E: np.ndarray
+    interior_d0: np.ndarray
+    jac_local: np.ndarray  # (Q, 14, 7(p+1)) local values w.r.t. element control values
+    element_dofs: np.ndarray  # (n_elem, 7(p+1)) full indices of each element's control values
+
+    @property
+    def n(self):
+        return self.disc.n_control
+
+    @property
+    def n_full(self):
+        return 7 * self.n
+
+    # ------------------------------------------------------------------ unknowns
+    def expand(self, z, data: SceneData):
+        """Full control values (G, E, d0) from the free unknowns z."""
+        n = self.n
+        ng = 3 * len(self.interior_gamma)
+        nE = 3 * len(self.interior_E)
+        Gi = z[:ng].reshape(-1, 3)
+        a0, a1 = z[ng], z[ng + 1]
+        Ei = z[ng + 2 : ng + 2 + nE].reshape(-1, 3)
+        di = z[ng + 2 + nE :]
+        G = jnp.concatenate(
+            [data.p0[None], (data.p0 + a0 * data.t0)[None], Gi,
+             (data.p1 - a1 * data.t1)[None], data.p1[None]]
+        )
+        E = jnp.concatenate([data.e0[None], Ei, data.e1[None]])
+        if self.model.clamp_ruling == "fixed":
+            d0 = jnp.concatenate([jnp.zeros(1), di, jnp.zeros(1)])
+        else:
+            d0 = di
+        assert G.shape == (n, 3) and E.shape == (n, 3) and d0.shape == (n,)
+        return G, E, d0
+
+    def compress(self, G, E, d0, data: SceneData):
+        """Free unknowns z of full control values (the clamped entries are dropped)."""
+        a0 = jnp.dot(G[1] - data.p0, data.t0)
+        a1 = jnp.dot(data.p1 - G[-2], data.t1)
+        parts = [G[2:-2].ravel(), jnp.stack([a0, a1]), E[1:-1].ravel()]
+        parts.append(d0[1:-1] if self.model.clamp_ruling == "fixed" else d0)
+        return jnp.concatenate(parts)
+
+    def tangent_columns(self, data: SceneData):
+        """Coefficients (n_free, 3) of T: the column of z_j is sum_k coef[j,k] e_{gather_idx[j,k]}."""
+        coef = np.zeros((self.n_free, 3))
+        coef[:, 0] = 1.0
+        coef = jnp.asarray(coef)
+        ng = 3 * len(self.interior_gamma)
+        coef = coef.at[ng].set(data.t0).at[ng + 1].set(-data.t1)
+        return coef
+
+    # ------------------------------------------------------------------ functional
+    def values(self, z, data):
+        G, E, d0 = self.expand(z, data)
+        return local_values(self.basis.values, G, E, d0)
+
+    def point_data(self, z, data):
+        return point_quantities_batched(self.values(z, data), data.wbar, data.kg0, self.model.width_term)
+
+    def constraints_from_points(self, pq):
+        """Constraint vector c = [developability (n), geodesic (n), length (1)].
+
+        The pointwise constraints are imposed weakly, as local averages against the B-spline
+        basis M_i of the d0 field: c_i = (1 / m_i) int M_i g ds with m_i = int M_i du.  Imposing
+        them at every quadrature point would be more conditions than unknowns (locking).
+        """
+        b = self.basis
+        W = jnp.asarray(b.values[0] * b.weight[:, None])  # (Q, n)
+        m = jnp.asarray(b.integral)
+        dev = (W.T @ pq["dev"]) / m
+        geo = (W.T @ pq["geo"]) / m
+        length = jnp.dot(jnp.asarray(b.weight), pq["length"]) - 1.0
+        return jnp.concatenate([dev, geo, length[None]])
+
+    def constraint_weights(self):
+        m = self.basis.integral
+        return jnp.asarray(np.concatenate([m, m, [1.0]]))
+
+    def constraints(self, z, data):
+        return self.constraints_from_points(self.point_data(z, data))
+
+    def energy(self, z, data):
+        pq = self.point_data(z, data)
+        return jnp.dot(jnp.asarray(self.basis.weight), pq["energy"])
+
+    def objective(self, z, data, lam, mu):
+        """Augmented Lagrangian  Phi = Xi + gauge + sum_i m_i (lam_i c_i + mu/2 c_i^2)."""
+        pq = self.point_data(z, data)
+        w = jnp.asarray(self.basis.weight)
+        base = jnp.dot(w, pq["energy"] + GAUGE_WEIGHT * pq["gauge"] + PARAMETRISATION_WEIGHT * pq["par"])
+        c = self.constraints_from_points(pq)
+        m = self.constraint_weights()
+        return base + jnp.sum(m * (lam * c + 0.5 * mu * c * c))
+
+    # ------------------------------------------------------------------ Hessian by assembly
+    def hessian_and_jacobian(self, z, data, lam, mu):
+        """Exact Hessian of ``objective`` in z, assembled from 14 x 14 point Hessians, and the
+        constraint Jacobian dc/dz.
+
+        Phi = sum_q w_q h(v_q) + sum_i m_i (lam_i c_i + mu/2 c_i^2) with v_q = J_q x linear, so
+        Hess = sum_q w_q J_q^T [d2h + lt_q . d2g] J_q + mu C^T diag(m) C, where lt_q are the
+        multipliers lam + mu c interpolated to the points and C = dc/dx (banded rows).
+        """
+        b = self.basis
+        n = self.n
+        wbar, kg0, wt = data.wbar, data.kg0, self.model.width_term
+        v = self.values(z, data)
+        pq = point_quantities_batched(v, wbar, kg0, wt)
+        c = self.constraints_from_points(pq)
+        mult = lam + mu * c
+        M = jnp.asarray(b.values[0])
+        lt_dev = M @ mult[:n]
+        lt_geo = M @ mult[n : 2 * n]
+        lt_len = mult[2 * n]
+
+        def h(vq, ld, lg):
+            q = point_quantities(vq, wbar, kg0, wt)
+            return (q["energy"] + GAUGE_WEIGHT * q["gauge"] + PARAMETRISATION_WEIGHT * q["par"]
+                    + ld * q["dev"] + lg * q["geo"] + lt_len * q["length"])
+
+        def g(vq):
+            q = point_quantities(vq, wbar, kg0, wt)
+            return jnp.stack([q["dev"], q["geo"], q["length"]])
+
+        Hv = jax.vmap(jax.hessian(h))(v, lt_dev, lt_geo)  # (Q, 14, 14)
+        Gv = jax.vmap(jax.jacfwd(g))(v)  # (Q, 3, 14)
+        J = jnp.asarray(self.jac_local)  # (Q, 14, k)
+        w = jnp.asarray(b.weight)
+        ne, ng = b.n_elem, b.n_gauss
+        k = J.shape[-1]
+        HJ = jnp.einsum("qij,qjl->qil", Hv * w[:, None, None], J)
+        He = jnp.einsum("qik,qil->qkl", J, HJ).reshape(ne, ng, k, k).sum(axis=1)
+        dofs = jnp.asarray(self.element_dofs)
+        Hx = jnp.zeros((self.n_full, self.n_full)).at[dofs[:, :, None], dofs[:, None, :]].add(He)
+        # Constraint gradients dc/dx, each row supported on one basis function's span.
+        gx_local = jnp.einsum("qcj,qjk->qck", Gv, J) * w[:, None, None]  # (Q, 3, k)
+        qdofs = dofs[jnp.asarray(b.element)]  # (Q, k)
+        Mw = M / jnp.asarray(b.integral)[None, :]  # (Q, n)
+        # Row i of C_dev = sum_q Mw[q, i] gx_local[q, 0] scattered at qdofs[q].
+        def rows(comp, Wq):
+            contrib = Wq.T[:, :, None] * gx_local[None, :, comp, :]  # (n, Q, k)
+            out = jnp.zeros((Wq.shape[1], self.n_full))
+            return out.at[jnp.arange(Wq.shape[1])[:, None, None], qdofs[None, :, :]].add(contrib)
+        C_dev = rows(0, Mw)
+        C_geo = rows(1, Mw)
+        C_len = rows(2, jnp.ones((M.shape[0], 1)))
+        C = jnp.concatenate([C_dev, C_geo, C_len])
+        mw = self.constraint_weights()
+        Hx = Hx + mu * (C.T * mw[None, :]) @ C
+        return self.reduce_hessian(Hx, data), self.reduce_rows(C, data)
+
+    def hessian(self, z, data, lam, mu):
+        """Exact Hessian of ``objective`` in z (see ``hessian_and_jacobian``)."""
+        return self.hessian_and_jacobian(z, data, lam, mu)[0]
+
+    def reduce_rows(self, C, data):
+        """C T: constraint Jacobian rows in the free unknowns."""
+        idx = jnp.asarray(self.gather_idx)
+        coef = self.tangent_columns(data)
+        return jnp.einsum("ijk,jk->ij", C[:, idx], coef)
+
+    def reduce_hessian(self, Hx, data):
+        """T^T Hx T for the affine elimination x = T z + b."""
+        idx = jnp.asarray(self.gather_idx)
+        coef = self.tangent_columns(data)
+        HT = jnp.einsum("ijk,jk->ij", Hx[:, idx], coef)  # (N, n_free)
+        return jnp.einsum("jki,jk->ji", HT[idx, :], coef)
+
+    # ------------------------------------------------------------------ initial state
+    def stress_free(self, data: SceneData):
+        """Control values of the flat, unstressed strip attached to the start clamp, and the end
+        clamp pose (position, tangent, width direction) it has there.
+
+        A straight strip for kg0 = 0, otherwise a circular arc turning towards the width
+        direction; fitted by least squares at the quadrature points (the clamped end values are
+        then exact by construction).
+        """
+        b = self.basis
+        k = data.kg0
+        u = jnp.asarray(b.u)
+        small = jnp.abs(k) < 1e-8
+        ks = jnp.where(small, 1.0, k)
+        ang = k * u
+        # Series for small curvature: sin(k u)/k ~ u, (1 - cos(k u))/k ~ k u^2 / 2.
+        xs = jnp.where(small, u - k**2 * u**3 / 6.0, jnp.sin(ang) / ks)
+        ys = jnp.where(small, 0.5 * k * u**2, (1.0 - jnp.cos(ang)) / ks)
+        t0, e0 = data.t0, data.e0
+        pts = data.p0[None] + xs[:, None] * t0[None] + ys[:, None] * e0[None]
+        wdir = -jnp.sin(ang)[:, None] * t0[None] + jnp.cos(ang)[:, None] * e0[None]
+        B0 = jnp.asarray(b.values[0])
+        G = jnp.linalg.lstsq(B0, pts)[0]
+        E = jnp.linalg.lstsq(B0, wdir)[0]
+        ang1 = k
+        x1 = jnp.where(small, 1.0 - k**2 / 6.0, jnp.sin(ang1) / ks)
+        y1 = jnp.where(small, 0.5 * k, (1.0 - jnp.cos(ang1)) / ks)
+        p1 = data.p0 + x1 * t0 + y1 * e0
+        t1 = jnp.cos(ang1) * t0 + jnp.sin(ang1) * e0
+        e1 = -jnp.sin(ang1) * t0 + jnp.cos(ang1) * e0
+        G = G.at[0].set(data.p0).at[-1].set(p1)
+        E = E.at[0].set(data.e0).at[-1].set(e1)
+        d0 = jnp.zeros(self.n)
+        return (G, E, d0), (p1, t1, e1)
+
+
+@functools.lru_cache(maxsize=32)
+def make_problem(disc: Discretisation, model: Model) -> Problem:
+    n, p = disc.n_control, disc.degree
+    basis = make_basis(n, p, disc.n_gauss)
+    interior_gamma = np.arange(2, n - 2)
+    interior_E = np.arange(1, n - 1)
+    interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
+    # Full index layout: G at 3i + c, E at 3n + 3i + c, d0 at 6n + i.
+    cols = []
+    for i in interior_gamma:
+        for c in range(3):
+            cols.append([3 * i + c] * 3)
+    cols.append([3 * 1 + 0, 3 * 1 + 1, 3 * 1 + 2])  # alpha_0 moves G_1 along t_start
+    cols.append([3 * (n - 2) + 0, 3 * (n - 2) + 1, 3 * (n - 2) + 2])  # alpha_1 moves G_{n-2}
+    for i in interior_E:
+        for c in range(3):
+            cols.append([3 * n + 3 * i + c] * 3)
+    for i in interior_d0:
+        cols.append([6 * n + i] * 3)
+    gather_idx = np.array(cols, dtype=np.int32)
+    n_free = len(cols)
+    # Element-local Jacobian of the 14 local values w.r.t. the 7(p+1) element control values,
+    # laid out as [G (p+1, 3), E (p+1, 3), d0 (p+1)].
+    Q = len(basis.u)
+    k = 7 * (p + 1)
+    J = np.zeros((Q, N_LOCAL, k))
+    N0, N1, N2 = basis.local
+    for a in range(p + 1):
+        for c in range(3):
+            J[:, c, 3 * a + c] = N1[:, a]
+            J[:, 3 + c, 3 * a + c] = N2[:, a]
+            J[:, 6 + c, 3 * (p + 1) + 3 * a + c] = N0[:, a]
+            J[:, 9 + c, 3 * (p + 1) + 3 * a + c] = N1[:, a]
+        J[:, 12, 6 * (p + 1) + a] = N0[:, a]
+        J[:, 13, 6 * (p + 1) + a] = N1[:, a]
+    dofs = []
+    for e in range(basis.n_elem):
+        row = [3 * (e + a) + c for a in range(p + 1) for c in range(3)]
+        row += [3 * n + 3 * (e + a) + c for a in range(p + 1) for c in range(3)]
+        row += [6 * n + e + a for a in range(p + 1)]
+        dofs.append(row)
+    return Problem(
+        disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=2 * n + 1,
+        gather_idx=gather_idx, interior_gamma=interior_gamma, interior_E=interior_E,
+        interior_d0=interior_d0, jac_local=J, element_dofs=np.array(dofs, dtype=np.int32),
+    )

@@ -1,0 +1,236 @@
+"""Scene description: the strip, its two clamps, and the static modelling choices.
+
+``Strip``, ``Clamp`` and ``Scene`` are frozen dataclasses registered as JAX pytrees whose fields are
+all array leaves, so a scene can be passed to jitted, vmapped and differentiated code and changing
+a value never triggers recompilation.  ``Model`` and ``Discretisation`` are static (hashable)
+choices: changing them compiles a new solver.
+
+Units are the user's (SI recommended); jaxstrip only assumes they are consistent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import numpy as np
+
+__all__ = ["Strip", "Clamp", "Scene", "Model", "Discretisation", "InvalidSceneError"]
+
+
+class InvalidSceneError(ValueError):
+    """A scene that cannot describe a physical strip; the message says what to change."""
+
+
+def _as_float(value, name, shape=()):
+    """Convert Python/NumPy input to float64 NumPy; leave JAX arrays and tracers untouched."""
+    if isinstance(value, jax.Array) or isinstance(value, jax.core.Tracer):
+        return value
+    if isinstance(value, (bool, np.bool_)):
+        raise InvalidSceneError(f"{name} must be a number, got a boolean")
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidSceneError(f"{name} must be a number, got {value!r}") from None
+    if arr.shape != shape:
+        raise InvalidSceneError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
+def _concrete(*values):
+    """True when every value is a concrete numeric array we can validate on the host."""
+    for v in values:
+        if isinstance(v, jax.core.Tracer):
+            return False
+        if not isinstance(v, (np.ndarray, jax.Array, float, int)):
+            return False
+    return True
+
+
+def _pytree_dataclass(cls):
+    """Frozen dataclass registered as a pytree of its fields.
+
+    Unflattening bypasses ``__init__`` so that JAX transformations (which rebuild the object with
+    tracers, ``None`` or axis specs as leaves) never run the user-facing validation.
+    """
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = tuple(f.name for f in dataclasses.fields(cls))
+
+    def flatten(obj):
+        return tuple(getattr(obj, n) for n in names), None
+
+    def unflatten(_, children):
+        obj = object.__new__(cls)
+        for n, c in zip(names, children):
+            object.__setattr__(obj, n, c)
+        return obj
+
+    def flatten_with_keys(obj):
+        return tuple((jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in names), None
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    return cls
+
+
+@_pytree_dataclass
+class Strip:
+    """A flat, unstressed strip of uniform width and thickness.
+
+    Args:
+      length: centre-line length L (> 0).
+      width: full width b = 2 w (> 0).  The Wunderlich model needs |w (d0' - kg (1 + d0^2))| < 1
+        along the strip; for a curved band that means b |reference_curvature| < 2.
+      thickness: full thickness h (> 0).
+      youngs_modulus: E (> 0).
+      poisson_ratio: nu in (-1, 0.5].
+      reference_curvature: geodesic curvature kg0 of the flat centre line (1/length).  Positive
+        means the flat centre line turns towards the width direction; 0 is a straight strip.
+
+    The plate bending stiffness is D = E h^3 / (12 (1 - nu^2)) and the strip's bending stiffness
+    about its width axis B = D b.
+    """
+
+    length: np.ndarray
+    width: np.ndarray
+    thickness: np.ndarray
+    youngs_modulus: np.ndarray
+    poisson_ratio: np.ndarray
+    reference_curvature: np.ndarray = 0.0
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _as_float(getattr(self, f.name), f.name))
+        vals = [getattr(self, f.name) for f in dataclasses.fields(self)]
+        if _concrete(*vals):
+            self.validate()
+
+    def validate(self):
+        L, b, h, E, nu, k = (float(np.asarray(getattr(self, f.name))) for f in dataclasses.fields(self))
+        for name, v in zip(
+            ["length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature"],
+            [L, b, h, E, nu, k],
+        ):
+            if not np.isfinite(v):
+                raise InvalidSceneError(f"strip {name} must be finite, got {v}")
+        for name, v in [("length", L), ("width", b), ("thickness", h), ("youngs_modulus", E)]:
+            if v <= 0:
+                raise InvalidSceneError(f"strip {name} must be positive, got {v}")
+        if not (-1.0 < nu <= 0.5):
+            raise InvalidSceneError(f"strip poisson_ratio must lie in (-1, 0.5], got {nu}")
+        if 0.5 * b * abs(k) >= 1.0:
+            raise InvalidSceneError(
+                f"strip width {b} is beyond the regularity limit 2/|reference_curvature| = "
+                f"{2.0 / abs(k):.6g} of the curved band (the flat annulus would reach its centre); "
+                "use a narrower strip"
+            )
+
+    @property
+    def bending_stiffness(self):
+        """B = D b with D = E h^3 / (12 (1 - nu^2)) (force x length^2)."""
+        D = self.youngs_modulus * self.thickness**3 / (12.0 * (1.0 - self.poisson_ratio**2))
+        return D * self.width
+
+
+@_pytree_dataclass
+class Clamp:
+    """A clamp at one end of the strip: it fixes the end point, the tangent and the width direction
+    (hence the surface normal n = tangent x width_direction).
+
+    ``tangent`` points along the strip from start to end at both clamps.  Both vectors are
+    normalised; they must be orthogonal to within 1e-6 (cosine of their angle), after which the
+    width direction is re-orthogonalised exactly against the tangent.  jaxstrip does not silently
+    orthonormalise vectors that are not orthogonal: that would hide a wrong clamp.
+    """
+
+    position: np.ndarray
+    tangent: np.ndarray
+    width_direction: np.ndarray
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _as_float(getattr(self, f.name), f"clamp {f.name}", (3,)))
+        vals = [getattr(self, f.name) for f in dataclasses.fields(self)]
+        if _concrete(*vals):
+            self.validate()
+
+    def validate(self):
+        p, t, e = (np.asarray(getattr(self, f.name), dtype=np.float64) for f in dataclasses.fields(self))
+        for name, v in [("position", p), ("tangent", t), ("width_direction", e)]:
+            if not np.all(np.isfinite(v)):
+                raise InvalidSceneError(f"clamp {name} must be finite, got {v.tolist()}")
+        for name, v in [("tangent", t), ("width_direction", e)]:
+            if np.linalg.norm(v) < 1e-12:
+                raise InvalidSceneError(f"clamp {name} has zero length; give a direction vector")
+        c = abs(t @ e) / (np.linalg.norm(t) * np.linalg.norm(e))
+        if c > 1e-6:
+            raise InvalidSceneError(
+                f"clamp tangent and width_direction are not orthogonal (cos angle = {c:.3g}); "
+                "the width direction must be perpendicular to the tangent"
+            )
+
+
+@_pytree_dataclass
+class Scene:
+    """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L."""
+
+    strip: Strip
+    start: Clamp
+    end: Clamp
+
+    def __post_init__(self):
+        leaves = [self.strip.length, self.start.position, self.end.position]
+        if isinstance(self.strip, Strip) and isinstance(self.start, Clamp) and isinstance(self.end, Clamp) and _concrete(*leaves):
+            d = float(np.linalg.norm(np.asarray(self.end.position) - np.asarray(self.start.position)))
+            L = float(np.asarray(self.strip.length))
+            if d > L * (1.0 + 1e-12):
+                raise InvalidSceneError(
+                    f"clamps are {d:.6g} apart but the strip is only {L:.6g} long; move them closer"
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Static modelling choices.
+
+    width_term: ``"wunderlich"`` uses V(x) = artanh(x)/x with x = w (d0' - kg (1 + d0^2)) (the
+      exact integral across the width); ``"sadowsky"`` sets V = 1, the narrow-strip limit.
+    clamp_ruling: ``"fixed"`` (default) makes the clamped end edge a ruling, d0 = 0 at both clamps,
+      as for a strip held across its whole width (an FFC in a connector, a ribbon in a vice);
+      ``"free"`` leaves d0 free there (the natural boundary condition of the 1D Sadowsky and
+      Wunderlich literature, a clamp that only holds the centre line's frame).
+    """
+
+    width_term: Literal["wunderlich", "sadowsky"] = "wunderlich"
+    clamp_ruling: Literal["fixed", "free"] = "fixed"
+
+    def __post_init__(self):
+        if self.width_term not in ("wunderlich", "sadowsky"):
+            raise InvalidSceneError(f"width_term must be 'wunderlich' or 'sadowsky', got {self.width_term!r}")
+        if self.clamp_ruling not in ("fixed", "free"):
+            raise InvalidSceneError(f"clamp_ruling must be 'fixed' or 'free', got {self.clamp_ruling!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Discretisation:
+    """Clamped uniform B-splines with ``n_control`` control values per field, of degree
+    ``degree``, integrated with ``n_gauss`` Gauss points per knot span.  Defaults come from the
+    convergence study in docs/convergence.md."""
+
+    n_control: int = 16
+    degree: int = 5
+    n_gauss: int = 6
+
+    def __post_init__(self):
+        for name in ("n_control", "degree", "n_gauss"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
+                raise InvalidSceneError(f"discretisation {name} must be an integer, got {v!r}")
+        if self.degree < 3:
+            raise InvalidSceneError(f"discretisation degree must be >= 3, got {self.degree}")
+        if self.n_control < self.degree + 4:
+            raise InvalidSceneError(
+                f"discretisation n_control must be >= degree + 4 = {self.degree + 4}, got {self.n_control}"
+            )
+        if self.n_gauss < 2:
+            raise InvalidSceneError(f"discretisation n_gauss must be >= 2, got {self.n_gauss}")

@@ -1,0 +1,492 @@
+"""One solver driver: continuation in the clamp poses around an augmented-Lagrangian loop around
+a globalised Newton (or L-BFGS) minimisation, all inside ``jax.lax.while_loop``.
+
+    continuation   h: 0 -> 1 moves the clamps from an equilibrium (the unstressed strip, or a
+                   previous Solution) to the requested poses; the step grows after a success and
+                   halves after a failure, so the branch reached is the one connected to the start.
+    augmented      lam <- lam + mu c after each inner minimisation; mu grows tenfold when the
+    Lagrangian     constraint violation fell by less than 4x.  ``constraints="penalty"`` is the
+                   paper's method instead: lam = 0 and mu raised on a schedule.
+    Newton         exact Hessian (assembled from point Hessians); Cholesky with a growing diagonal
+                   shift where it is indefinite; Armijo backtracking that rejects non-finite values
+                   (the Wunderlich term is +inf past the edge of regression, so the line search
+                   keeps every iterate regular); at a saddle (small gradient, negative curvature)
+                   a step along the most negative curvature direction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from ._geometry import rotation_log, rotation_matrix
+from ._problem import Problem, SceneData
+
+__all__ = ["RESULTS", "MESSAGES", "SolverOptions", "Tolerances", "default_tolerances", "run_solver"]
+
+
+class RESULTS(enum.IntEnum):
+    """Outcome of a solve.  ``MESSAGES[r]`` says what happened and what to try."""
+
+    successful = 0
+    max_steps_reached = 1
+    nonfinite = 2
+    constraints_not_met = 3
+    regularity_violated = 4
+    line_search_failed = 5
+    continuation_failed = 6
+
+
+MESSAGES = {
+    RESULTS.successful: "converged",
+    RESULTS.max_steps_reached: (
+        "the minimiser reached its iteration limit before the gradient tolerance; raise max_steps, "
+        "loosen the tolerance, or start from a nearby Solution (init=...)"
+    ),
+    RESULTS.nonfinite: (
+        "the iterate became non-finite (NaN or inf); the scene may be too far from any regular "
+        "strip: check the clamp poses and the width"
+    ),
+    RESULTS.constraints_not_met: (
+        "the isometry constraints were not met to the tolerance within the multiplier updates; "
+        "use constraints='augmented_lagrangian' or more control points"
+    ),
+    RESULTS.regularity_violated: (
+        "the strip has an edge of regression inside it (|w (d0' - kg (1 + d0^2))| >= 1): the width "
+        "is beyond the regularity limit for this scene; use a narrower strip"
+    ),
+    RESULTS.line_search_failed: (
+        "the line search found no decrease at a point that is not stationary; the problem may be "
+        "badly scaled or the tolerance below round-off"
+    ),
+    RESULTS.continuation_failed: (
+        "the continuation step shrank below its minimum without converging: the clamp poses may "
+        "be unreachable or pass through a fold; try more control points or a path of poses"
+    ),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverOptions:
+    """Static solver choices (changing them compiles a new solver)."""
+
+    method: str = "newton"  # "newton" | "lbfgs"
+    constraints: str = "augmented_lagrangian"  # | "penalty"
+    max_newton: int = 60
+    max_lbfgs: int = 4000
+    max_outer: int = 30
+    max_continuation: int = 40
+    first_step: float = 0.25  # continuation step from the unstressed strip
+    max_step: float = 0.5
+    min_step: float = 1.0 / 256.0
+
+
+
+
+class Tolerances(NamedTuple):
+    """Dynamic tolerances (arrays: changing them does not recompile)."""
+
+    gradient: jax.Array  # inf-norm of the augmented Lagrangian's gradient, units B / L
+    constraint: jax.Array  # inf-norm of the (averaged) constraint residuals, units 1 / L
+    loose_gradient: jax.Array  # intermediate continuation steps
+    loose_constraint: jax.Array
+    mu0: jax.Array
+    mu_max: jax.Array
+
+
+def default_tolerances(tol=1e-10):
+    tol = jnp.asarray(tol, dtype=float)
+    return Tolerances(
+        gradient=tol, constraint=tol, loose_gradient=jnp.maximum(1e3 * tol, 1e-6),
+        loose_constraint=jnp.maximum(1e3 * tol, 1e-6), mu0=jnp.asarray(1e4), mu_max=jnp.asarray(1e12),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# inner minimisers
+
+
+class _Inner(NamedTuple):
+    z: jax.Array
+    steps: jax.Array
+    result: jax.Array  # RESULTS
+    grad_norm: jax.Array
+
+
+def _shifted_cholesky_solve(H, g):
+    """Solve (H + delta I) p = -g with the smallest delta in {0, 1e-10 s, 1e-9 s, ...} that makes
+    the factorisation succeed (s = max |diag H|).  Returns p and whether a shift was needed."""
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(H))), 1e-12)
+    eye = jnp.eye(H.shape[0], dtype=H.dtype)
+
+    def attempt(delta):
+        L = jnp.linalg.cholesky(H + delta * eye)
+        ok = jnp.all(jnp.isfinite(L))
+        return L, ok
+
+    def cond(c):
+        _, ok, k, _ = c
+        return (~ok) & (k < 25)
+
+    def body(c):
+        _, _, k, delta = c
+        delta = jnp.where(delta == 0, 1e-10 * scale, 10.0 * delta)
+        L, ok = attempt(delta)
+        return L, ok, k + 1, delta
+
+    L0, ok0 = attempt(jnp.asarray(0.0, H.dtype))
+    L, ok, _, delta = jax.lax.while_loop(cond, body, (L0, ok0, jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
+    p = -jax.scipy.linalg.cho_solve((L, True), g)
+    return p, delta > 0, ok
+
+
+def newton_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
+    """Globalised Newton on the augmented Lagrangian for fixed multipliers."""
+    phi = lambda z: problem.objective(z, data, lam, mu)
+    grad = jax.grad(phi)
+
+    def safe_phi(z):
+        v = phi(z)
+        return jnp.where(jnp.isfinite(v), v, jnp.inf)
+
+    def cond(s):
+        return (s.result == -1) & (s.steps < max_steps)
+
+    def body(s):
+        z = s.z
+        f = safe_phi(z)
+        g = grad(z)
+        gnorm = jnp.max(jnp.abs(g))
+        done = gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f))
+        H = problem.hessian(z, data, lam, mu)
+        p, shifted, chol_ok = _shifted_cholesky_solve(H, g)
+
+        # At a saddle (tiny gradient, negative curvature) the Newton step is useless: go along
+        # the eigenvector of the most negative eigenvalue instead, in the direction that lowers
+        # phi more (a symmetric pitchfork picks one branch deterministically).
+        at_saddle = shifted & (gnorm < 1e-6)
+
+        def curvature_step(_):
+            w, V = jnp.linalg.eigh(H)
+            v = V[:, 0] * 0.05 / jnp.maximum(jnp.max(jnp.abs(V[:, 0])), 1e-300)
+            fp, fm = safe_phi(z + v), safe_phi(z - v)
+            return jnp.where(fm < fp, -v, v)
+
+        p = jax.lax.cond(at_saddle, curvature_step, lambda _: p, None)
+        slope = jnp.dot(g, p)
+        slope = jnp.where(at_saddle, 0.0, slope)
+
+        def ls_cond(c):
+            a, fa, k = c
+            return (~(fa <= f + 1e-4 * a * slope) | ~jnp.isfinite(fa)) & (k < 40)
+
+        def ls_body(c):
+            a, _, k = c
+            a = 0.5 * a
+            return a, safe_phi(z + a * p), k + 1
+
+        a, fa, k = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), safe_phi(z + p), jnp.asarray(0)))
+        ls_ok = (fa <= f + 1e-4 * a * slope) & jnp.isfinite(fa)
+        # A step that changes nothing at round-off level counts as converged when the gradient is
+        # already small (the tolerance may sit below what float64 can resolve).
+        tiny = (jnp.max(jnp.abs(a * p)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & (gnorm < 1e3 * gtol)
+        z_new = jnp.where(done | ~ls_ok, z, z + a * p)
+        result = jnp.where(
+            done | tiny, 0,
+            jnp.where(~jnp.isfinite(f) | ~jnp.all(jnp.isfinite(g)), int(RESULTS.nonfinite),
+                      jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))),
+        )
+        return _Inner(z_new, s.steps + 1 - done.astype(int), result, gnorm)
+
+    s = jax.lax.while_loop(cond, body, _Inner(z, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf)))
+    result = jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result)
+    return s._replace(result=result)
+
+
+class _KKT(NamedTuple):
+    z: jax.Array
+    lam: jax.Array
+    steps: jax.Array
+    result: jax.Array
+    grad_norm: jax.Array
+    cmax: jax.Array
+
+
+def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_steps):
+    """Primal-dual Newton on the KKT conditions of  min Xi  s.t.  c(z) = 0.
+
+    Each step solves  [H  C^T M; M C  0] [dz; dnu] = -[grad Phi; M c]  by a Schur complement on
+    the Cholesky factor of H (the Hessian of the augmented Lagrangian Phi, shifted where it is
+    indefinite), updates the multipliers to nu + dnu, and backtracks on Phi with the new
+    multipliers.  mu only convexifies Phi; it is not raised, so the Hessian stays well conditioned
+    while the constraints converge quadratically with z.
+    """
+    m = problem.constraint_weights()
+
+    def phi(z, lam):
+        v = problem.objective(z, data, lam, mu)
+        return jnp.where(jnp.isfinite(v), v, jnp.inf)
+
+    grad = jax.grad(problem.objective)
+
+    def cond(s):
+        return (s.result == -1) & (s.steps < max_steps)
+
+    def body(s):
+        z, lam = s.z, s.lam
+        g = grad(z, data, lam, mu)
+        c = problem.constraints(z, data)
+        H, C = problem.hessian_and_jacobian(z, data, lam, mu)
+        f0 = phi(z, lam)
+        gnorm = jnp.max(jnp.abs(g))
+        cmax = jnp.max(jnp.abs(c))
+        done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
+
+        scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(H))), 1e-12)
+        eye = jnp.eye(H.shape[0], dtype=H.dtype)
+
+        def chol_cond(cc):
+            return (~cc[1]) & (cc[2] < 25)
+
+        def chol_body(cc):
+            _, _, k, delta = cc
+            delta = jnp.where(delta == 0, 1e-10 * scale, 10.0 * delta)
+            L = jnp.linalg.cholesky(H + delta * eye)
+            return L, jnp.all(jnp.isfinite(L)), k + 1, delta
+
+        L0 = jnp.linalg.cholesky(H)
+        L, chol_ok, _, delta = jax.lax.while_loop(
+            chol_cond, chol_body, (L0, jnp.all(jnp.isfinite(L0)), jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
+        solve = lambda b: jax.scipy.linalg.cho_solve((L, True), b)
+        Hg = solve(g)
+        HC = solve(C.T * m[None, :])  # H^-1 C^T M
+        S = (C * m[:, None]) @ HC  # M C H^-1 C^T M
+        S = S + 1e-14 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
+        rhs = m * c - (C * m[:, None]) @ Hg
+        dnu = jnp.linalg.solve(S, rhs)
+        dz = -(Hg + HC @ dnu)
+        lam_new = lam + mu * c + dnu
+
+        # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
+        at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
+
+        def curvature_step(_):
+            w, V = jnp.linalg.eigh(H)
+            v = V[:, 0] * 0.05 / jnp.maximum(jnp.max(jnp.abs(V[:, 0])), 1e-300)
+            fp, fm = phi(z + v, lam), phi(z - v, lam)
+            return jnp.where(fm < fp, -v, v)
+
+        dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
+        lam_new = jnp.where(at_saddle, lam, lam_new)
+        g_new = grad(z, data, lam_new, mu)
+        slope = jnp.dot(g_new, dz)
+        # Not a descent direction for the merit function: fall back to the primal Newton step.
+        dz = jnp.where((slope < 0) | at_saddle, dz, -solve(g_new))
+        slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
+        f1 = phi(z, lam_new)
+
+        def ls_cond(cc):
+            a, fa, k = cc
+            return (~(fa <= f1 + 1e-4 * a * slope)) & (k < 40)
+
+        def ls_body(cc):
+            a, _, k = cc
+            a = 0.5 * a
+            return a, phi(z + a * dz, lam_new), k + 1
+
+        a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), phi(z + dz, lam_new), jnp.asarray(0)))
+        ls_ok = fa <= f1 + 1e-4 * a * slope
+        tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
+               (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
+        finite = jnp.isfinite(f0) & jnp.all(jnp.isfinite(g))
+        advance = ~done & ls_ok & finite
+        result = jnp.where(
+            done | tiny, 0,
+            jnp.where(~finite, int(RESULTS.nonfinite), jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))),
+        )
+        return _KKT(
+            jnp.where(advance, z + a * dz, z),
+            jnp.where(advance, lam_new, lam),
+            s.steps + (~done).astype(int),
+            result, gnorm, cmax,
+        )
+
+    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf))
+    s = jax.lax.while_loop(cond, body, s0)
+    return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
+
+
+def lbfgs_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
+    """optax L-BFGS (zoom line search) on the same augmented Lagrangian."""
+    phi = lambda z: problem.objective(z, data, lam, mu)
+    opt = optax.lbfgs()
+    value_and_grad = optax.value_and_grad_from_state(phi)
+
+    class S(NamedTuple):
+        z: jax.Array
+        opt_state: optax.OptState
+        steps: jax.Array
+        gnorm: jax.Array
+        f: jax.Array
+
+    def cond(s):
+        return (s.gnorm > gtol * jnp.maximum(1.0, jnp.abs(s.f))) & (s.steps < max_steps) & jnp.isfinite(s.f)
+
+    def body(s):
+        value, g = value_and_grad(s.z, state=s.opt_state)
+        updates, opt_state = opt.update(g, s.opt_state, s.z, value=value, grad=g, value_fn=phi)
+        z = optax.apply_updates(s.z, updates)
+        g_new = jax.grad(phi)(z)
+        return S(z, opt_state, s.steps + 1, jnp.max(jnp.abs(g_new)), phi(z))
+
+    g0 = jax.grad(phi)(z)
+    s = jax.lax.while_loop(cond, body, S(z, opt.init(z), jnp.asarray(0), jnp.max(jnp.abs(g0)), phi(z)))
+    conv = s.gnorm <= gtol * jnp.maximum(1.0, jnp.abs(s.f))
+    result = jnp.where(conv, 0, jnp.where(jnp.isfinite(s.f), int(RESULTS.max_steps_reached), int(RESULTS.nonfinite)))
+    return _Inner(s.z, s.steps, result, s.gnorm)
+
+
+# ---------------------------------------------------------------------------------------------
+# augmented Lagrangian
+
+
+class _Outer(NamedTuple):
+    z: jax.Array
+    lam: jax.Array
+    mu: jax.Array
+    cmax: jax.Array
+    steps: jax.Array  # inner iterations, summed
+    outer: jax.Array
+    result: jax.Array
+
+
+def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data, gtol, ctol, mu_max):
+    if opts.method == "newton" and opts.constraints == "augmented_lagrangian":
+        r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton)
+        return _Outer(r.z, r.lam, mu, r.cmax, r.steps, jnp.asarray(1), r.result)
+    inner = newton_minimise if opts.method == "newton" else lbfgs_minimise
+    max_inner = opts.max_newton if opts.method == "newton" else opts.max_lbfgs
+    penalty = opts.constraints == "penalty"
+    if penalty:
+        lam = jnp.zeros_like(lam)
+
+    def cond(s):
+        return (s.result == -1) & (s.outer < opts.max_outer)
+
+    def body(s):
+        r = inner(problem, s.z, data, s.lam, s.mu, gtol, max_inner)
+        c = problem.constraints(r.z, data)
+        cmax = jnp.max(jnp.abs(c))
+        inner_ok = r.result == 0
+        met = inner_ok & (cmax <= ctol)
+        failed = (~inner_ok) & (r.result != int(RESULTS.max_steps_reached))
+        lam_new = s.lam if penalty else s.lam + s.mu * c
+        grow = (cmax > 0.25 * s.cmax) | penalty
+        mu_new = jnp.where(grow, jnp.minimum(10.0 * s.mu, mu_max), s.mu)
+        stuck = (~met) & (s.mu >= mu_max) & (cmax > 0.25 * s.cmax)
+        result = jnp.where(met, 0, jnp.where(failed, r.result, jnp.where(stuck, int(RESULTS.constraints_not_met), -1)))
+        keep = met | failed
+        return _Outer(
+            r.z,
+            jnp.where(keep, s.lam, lam_new),
+            jnp.where(keep, s.mu, mu_new),
+            cmax,
+            s.steps + r.steps,
+            s.outer + 1,
+            result,
+        )
+
+    s = jax.lax.while_loop(
+        cond, body, _Outer(z, lam, mu, jnp.asarray(jnp.inf), jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
+    )
+    result = jnp.where(s.result == -1, int(RESULTS.constraints_not_met), s.result)
+    return s._replace(result=result)
+
+
+# ---------------------------------------------------------------------------------------------
+# continuation in the clamp poses
+
+
+def _frame(t, e):
+    return jnp.stack([t, e, jnp.cross(t, e)], axis=1)
+
+
+def interpolate_data(a: SceneData, b: SceneData, h):
+    """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
+    R(h) = exp(h log(R_b R_a^T)) R_a."""
+
+    def pose(pa, ta, ea, pb, tb, eb):
+        Ra, Rb = _frame(ta, ea), _frame(tb, eb)
+        w = rotation_log(Rb @ Ra.T)
+        R = rotation_matrix(h * w) @ Ra
+        return (1 - h) * pa + h * pb, R[:, 0], R[:, 1]
+
+    p0, t0, e0 = pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0)
+    p1, t1, e1 = pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1)
+    return SceneData(b.wbar, b.kg0, p0, t0, e0, p1, t1, e1)
+
+
+class _Cont(NamedTuple):
+    h: jax.Array
+    dh: jax.Array
+    z: jax.Array
+    lam: jax.Array
+    mu: jax.Array
+    steps: jax.Array
+    stages: jax.Array
+    result: jax.Array
+
+
+def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData, data: SceneData,
+               tols: Tolerances, first_step):
+    """Follow the clamp poses from ``data0`` (where z0, lam0 is an equilibrium) to ``data``.
+
+    Returns (z, lam, mu, result, inner steps, continuation stages)."""
+
+    def cond(s):
+        return (s.result == -1) & (s.stages < opts.max_continuation)
+
+    def tangent(z, lam, mu, h):
+        """dz/dh along the equilibrium path (implicit function theorem): H dz/dh = -d(grad)/dh."""
+        d = interpolate_data(data0, data, h)
+        grad_h = lambda hh: jax.grad(problem.objective)(z, interpolate_data(data0, data, hh), lam, mu)
+        b = jax.jvp(grad_h, (h,), (jnp.ones_like(h),))[1]
+        H = problem.hessian(z, d, lam, mu)
+        dz, _, ok = _shifted_cholesky_solve(H, b)
+        return jnp.where(ok & jnp.all(jnp.isfinite(dz)), dz, 0.0)
+
+    def body(s):
+        h_try = jnp.minimum(1.0, s.h + s.dh)
+        final = h_try >= 1.0
+        d = interpolate_data(data0, data, h_try)
+        gtol = jnp.where(final, tols.gradient, tols.loose_gradient)
+        ctol = jnp.where(final, tols.constraint, tols.loose_constraint)
+        # Euler predictor: follow the tangent of the equilibrium path, then correct.
+        z_pred = s.z + (h_try - s.h) * tangent(s.z, s.lam, s.mu, s.h)
+        r = constrained_minimise(problem, opts, z_pred, s.lam, s.mu,
+                                 d, gtol, ctol, tols.mu_max)
+        ok = r.result == 0
+        h = jnp.where(ok, h_try, s.h)
+        dh = jnp.where(ok, jnp.minimum(2.0 * s.dh, opts.max_step), 0.5 * s.dh)
+        result = jnp.where(ok & final, 0, jnp.where(dh < opts.min_step,
+                                                    jnp.where(final, r.result, int(RESULTS.continuation_failed)), -1))
+        return _Cont(
+            h, dh,
+            jnp.where(ok, r.z, s.z),
+            jnp.where(ok, r.lam, s.lam),
+            jnp.where(ok, r.mu, s.mu),
+            s.steps + r.steps,
+            s.stages + 1,
+            result,
+        )
+
+    s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), z0, lam0, tols.mu0,
+               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
+    s = jax.lax.while_loop(cond, body, s0)
+    result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
+    return s.z, s.lam, s.mu, result, s.steps, s.stages

@@ -1,0 +1,79 @@
+"""Independent reference solutions (SciPy), used by the tests and experiments to check jaxstrip.
+
+Nothing here shares code with the solver: the planar elastica is solved by shooting on its ODE
+with an adaptive high-order integrator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
+
+__all__ = ["Elastica", "clamped_elastica"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Elastica:
+    """A planar clamped–clamped elastica with unit length and unit bending stiffness.
+
+    theta(s) is the tangent angle in the (x, z) plane, from +x towards +z.  ``energy`` is
+    (1/2) int theta'^2 ds; ``force`` (fx, fz) = dE/d(end position) is the force the end clamp
+    exerts on the strip; ``moment`` = dE/d(end angle) = theta'(1).
+    """
+
+    energy: float
+    force: np.ndarray
+    moment: float
+    s: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    theta: np.ndarray
+    start_curvature: float
+
+
+def _shoot(k0, fx, fz, s_eval=None):
+    # theta' = k, k' = fx sin(theta) - fz cos(theta), from the Euler–Lagrange equation of
+    # (1/2) int theta'^2 - fx (int cos theta - X) - fz (int sin theta - Z).
+    def rhs(s, y):
+        th, k, x, z, e = y
+        return [k, fx * np.sin(th) - fz * np.cos(th), np.cos(th), np.sin(th), 0.5 * k * k]
+
+    return solve_ivp(rhs, (0.0, 1.0), [0.0, k0, 0.0, 0.0, 0.0], method="DOP853", rtol=1e-13,
+                     atol=1e-14, dense_output=True, t_eval=s_eval)
+
+
+def clamped_elastica(end_x, end_z, end_angle, guess=(0.0, 0.0, 0.0), steps=100):
+    """Shoot for the elastica from (0, 0) with angle 0 to (end_x, end_z) with ``end_angle``.
+
+    The unknowns (theta'(0), fx, fz) are continued from the straight strip (end at (1, 0), angle
+    0) to the requested end in ``steps`` increments, starting from ``guess`` at the first step;
+    the branch reached is the one connected to the straight strip along that path.
+    """
+    unknowns = np.asarray(guess, dtype=float)
+    previous = unknowns
+    for i, h in enumerate(np.linspace(0.0, 1.0, steps + 1)[1:]):
+        # Secant predictor along the path keeps fsolve on the branch it started on.
+        predicted = unknowns if i == 0 else 2 * unknowns - previous
+        previous = unknowns
+        X = (1 - h) * 1.0 + h * end_x
+        Z = h * end_z
+        A = h * end_angle
+
+        def residual(q):
+            sol = _shoot(*q)
+            th, k, x, z, e = sol.y[:, -1]
+            return [th - A, x - X, z - Z]
+
+        unknowns, info, ier, msg = fsolve(residual, predicted, full_output=True, xtol=1e-14)
+        if ier != 1 and np.max(np.abs(residual(unknowns))) > 1e-11:
+            raise RuntimeError(f"elastica shooting failed at h={h}: {msg}")
+    k0, fx, fz = unknowns
+    s = np.linspace(0.0, 1.0, 201)
+    sol = _shoot(k0, fx, fz, s)
+    th, k, x, z, e = sol.y
+    end = _shoot(k0, fx, fz).y[:, -1]
+    return Elastica(energy=float(end[4]), force=np.array([fx, fz]), moment=float(end[1]),
+                    s=s, x=x, z=z, theta=th, start_curvature=float(k0))
