@@ -1,0 +1,22 @@
+"""jaxstrip: static equilibria of thin developable elastic strips, in JAX.
+
+Importing jaxstrip enables float64 in JAX (``jax_enable_x64``): every solve needs it, and a strip
+solved in float32 cannot reach the accuracy the package promises.  This is a process-wide JAX
+setting; it is stated here and in the README so that it is never a surprise.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene, Strip  # noqa: E402
+from ._solution import Reaction, Reactions, Solution, SolveError  # noqa: E402
+from ._solve import solve  # noqa: E402
+from ._solver import MESSAGES, RESULTS  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Clamp", "Discretisation", "InvalidSceneError", "Model", "Scene", "Strip",
+    "Reaction", "Reactions", "Solution", "SolveError", "solve", "MESSAGES", "RESULTS",
+]

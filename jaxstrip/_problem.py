@@ -27,11 +27,13 @@ from ._scene import Discretisation, Model
 
 __all__ = ["SceneData", "Problem", "make_problem"]
 
-# Weights of the gauge terms, in units of B / L.  They select one representative of each physical
-# state (|E| = 1, E normal to t; |gamma_u| = 1) and vanish to discretisation accuracy at a solution;
-# their values were chosen by the conditioning study in docs/convergence.md.
+# Position in the 14 local values of each (slot, derivative order) pair, slot-major.
+_SLOT_ORDER = np.array([0, 3, 1, 4, 2, 5, 6, 9, 7, 10, 8, 11, 12, 13])
+
+# Weight of the gauge term of the width vector field, in units of B / L.  It selects one
+# representative E of each width direction e (|E| = 1, E normal to t) and vanishes to
+# discretisation accuracy at a solution.
 GAUGE_WEIGHT = 1e2
-PARAMETRISATION_WEIGHT = 1e3
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
@@ -63,8 +65,8 @@ class Problem:
     interior_gamma: np.ndarray
     interior_E: np.ndarray
     interior_d0: np.ndarray
-    jac_local: np.ndarray  # (Q, 14, 7(p+1)) local values w.r.t. element control values
-    element_dofs: np.ndarray  # (n_elem, 7(p+1)) full indices of each element's control values
+    slot_basis: np.ndarray  # (Q, 7, 2, p+1) basis value of each (slot, order) local value
+    test_local: np.ndarray  # (Q, p+1) normalised test functions M_{e+a} / m_{e+a} at the points
 
     @property
     def n(self):
@@ -122,23 +124,24 @@ class Problem:
         return point_quantities_batched(self.values(z, data), data.wbar, data.kg0, self.model.width_term)
 
     def constraints_from_points(self, pq):
-        """Constraint vector c = [developability (n), geodesic (n), length (1)].
+        """Constraint vector c = [developability (n), geodesic (n), speed (n)].
 
         The pointwise constraints are imposed weakly, as local averages against the B-spline
-        basis M_i of the d0 field: c_i = (1 / m_i) int M_i g ds with m_i = int M_i du.  Imposing
-        them at every quadrature point would be more conditions than unknowns (locking).
+        basis M_i of the d0 field: c_i = (1 / m_i) int M_i g du with m_i = int M_i du.  Imposing
+        them at every quadrature point would be more conditions than unknowns (locking).  The
+        speed condition |gamma_u| = 1 (the paper's (11d)) fixes the parametrisation to arc length
+        in the same weak sense; its averages sum to the total length, so s(1) = 1 holds exactly.
+        Arc length itself is always measured along the curve, so the strip never stretches.
         """
         b = self.basis
         W = jnp.asarray(b.values[0] * b.weight[:, None])  # (Q, n)
         m = jnp.asarray(b.integral)
-        dev = (W.T @ pq["dev"]) / m
-        geo = (W.T @ pq["geo"]) / m
-        length = jnp.dot(jnp.asarray(b.weight), pq["length"]) - 1.0
-        return jnp.concatenate([dev, geo, length[None]])
+        g = jnp.stack([pq["dev"], pq["geo"], pq["length"] - 1.0], axis=1)  # (Q, 3)
+        return ((W.T @ g) / m[:, None]).T.ravel()
 
     def constraint_weights(self):
         m = self.basis.integral
-        return jnp.asarray(np.concatenate([m, m, [1.0]]))
+        return jnp.asarray(np.concatenate([m, m, m]))
 
     def constraints(self, z, data):
         return self.constraints_from_points(self.point_data(z, data))
@@ -151,7 +154,7 @@ class Problem:
         """Augmented Lagrangian  Phi = Xi + gauge + sum_i m_i (lam_i c_i + mu/2 c_i^2)."""
         pq = self.point_data(z, data)
         w = jnp.asarray(self.basis.weight)
-        base = jnp.dot(w, pq["energy"] + GAUGE_WEIGHT * pq["gauge"] + PARAMETRISATION_WEIGHT * pq["par"])
+        base = jnp.dot(w, pq["energy"] + GAUGE_WEIGHT * pq["gauge"])
         c = self.constraints_from_points(pq)
         m = self.constraint_weights()
         return base + jnp.sum(m * (lam * c + 0.5 * mu * c * c))
@@ -173,42 +176,47 @@ class Problem:
         c = self.constraints_from_points(pq)
         mult = lam + mu * c
         M = jnp.asarray(b.values[0])
-        lt_dev = M @ mult[:n]
-        lt_geo = M @ mult[n : 2 * n]
-        lt_len = mult[2 * n]
+        lt = M @ mult.reshape(3, n).T  # (Q, 3) multipliers at the points
 
-        def h(vq, ld, lg):
+        def h(vq, l):
             q = point_quantities(vq, wbar, kg0, wt)
-            return (q["energy"] + GAUGE_WEIGHT * q["gauge"] + PARAMETRISATION_WEIGHT * q["par"]
-                    + ld * q["dev"] + lg * q["geo"] + lt_len * q["length"])
+            return (q["energy"] + GAUGE_WEIGHT * q["gauge"]
+                    + l[0] * q["dev"] + l[1] * q["geo"] + l[2] * q["length"])
 
         def g(vq):
             q = point_quantities(vq, wbar, kg0, wt)
             return jnp.stack([q["dev"], q["geo"], q["length"]])
 
-        Hv = jax.vmap(jax.hessian(h))(v, lt_dev, lt_geo)  # (Q, 14, 14)
+        Hv = jax.vmap(jax.hessian(h))(v, lt)  # (Q, 14, 14)
         Gv = jax.vmap(jax.jacfwd(g))(v)  # (Q, 3, 14)
-        J = jnp.asarray(self.jac_local)  # (Q, 14, k)
-        w = jnp.asarray(b.weight)
+        p1 = b.degree + 1
         ne, ng = b.n_elem, b.n_gauss
-        k = J.shape[-1]
-        HJ = jnp.einsum("qij,qjl->qil", Hv * w[:, None, None], J)
-        He = jnp.einsum("qik,qil->qkl", J, HJ).reshape(ne, ng, k, k).sum(axis=1)
-        dofs = jnp.asarray(self.element_dofs)
-        Hx = jnp.zeros((self.n_full, self.n_full)).at[dofs[:, :, None], dofs[:, None, :]].add(He)
-        # Constraint gradients dc/dx, each row supported on one basis function's span.
-        gx_local = jnp.einsum("qcj,qjk->qck", Gv, J) * w[:, None, None]  # (Q, 3, k)
-        qdofs = dofs[jnp.asarray(b.element)]  # (Q, k)
-        Mw = M / jnp.asarray(b.integral)[None, :]  # (Q, n)
-        # Row i of C_dev = sum_q Mw[q, i] gx_local[q, 0] scattered at qdofs[q].
-        def rows(comp, Wq):
-            contrib = Wq.T[:, :, None] * gx_local[None, :, comp, :]  # (n, Q, k)
-            out = jnp.zeros((Wq.shape[1], self.n_full))
-            return out.at[jnp.arange(Wq.shape[1])[:, None, None], qdofs[None, :, :]].add(contrib)
-        C_dev = rows(0, Mw)
-        C_geo = rows(1, Mw)
-        C_len = rows(2, jnp.ones((M.shape[0], 1)))
-        C = jnp.concatenate([C_dev, C_geo, C_len])
+        k = 7 * p1
+        perm = jnp.asarray(_SLOT_ORDER)
+        w = jnp.asarray(b.weight)
+        Nb = jnp.asarray(self.slot_basis)  # (Q, 7, 2, p+1)
+        # Local values are (slot s, derivative order o) pairs of the 7 control slots
+        # (G_xyz, E_xyz, d0), so the element matrix is a small contraction over o.
+        Hso = Hv[:, perm][:, :, perm].reshape(-1, 7, 2, 7, 2) * w[:, None, None, None, None]
+        T1 = jnp.einsum("qsoa,qsotp->qastp", Nb, Hso)
+        He = jnp.einsum("qastp,qtpb->qasbt", T1, Nb).reshape(ne, ng, k, k).sum(axis=1)
+        Gso = Gv[:, :, perm].reshape(-1, 3, 7, 2) * w[:, None, None, None]
+        gl = jnp.einsum("qksoa,qsoa->qkas", Gso[..., None], Nb)  # (Q, 3, p+1, 7)
+        Mw = jnp.asarray(self.test_local)  # (Q, p+1): M_{e+a}(u_q) / m_{e+a}
+        Ce = jnp.einsum("qa,qkbs->qkabs", Mw, gl).reshape(ne, ng, 3, p1, k).sum(axis=1)
+
+        def add_element(e, HC):
+            Hx, C = HC
+            Hx = jax.lax.dynamic_update_slice(
+                Hx, jax.lax.dynamic_slice(Hx, (7 * e, 7 * e), (k, k)) + He[e], (7 * e, 7 * e))
+            for kk in range(3):
+                r0 = kk * n + e
+                C = jax.lax.dynamic_update_slice(
+                    C, jax.lax.dynamic_slice(C, (r0, 7 * e), (p1, k)) + Ce[e, kk], (r0, 7 * e))
+            return Hx, C
+
+        Hx, C = jax.lax.fori_loop(
+            0, ne, add_element, (jnp.zeros((self.n_full, self.n_full)), jnp.zeros((3 * n, self.n_full))))
         mw = self.constraint_weights()
         Hx = Hx + mu * (C.T * mw[None, :]) @ C
         return self.reduce_hessian(Hx, data), self.reduce_rows(C, data)
@@ -273,42 +281,29 @@ def make_problem(disc: Discretisation, model: Model) -> Problem:
     interior_gamma = np.arange(2, n - 2)
     interior_E = np.arange(1, n - 1)
     interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
-    # Full index layout: G at 3i + c, E at 3n + 3i + c, d0 at 6n + i.
+    # Full index layout, interleaved so that every element's control values are one contiguous
+    # block: control point i holds G_i at 7i + (0, 1, 2), E_i at 7i + (3, 4, 5), d0_i at 7i + 6.
     cols = []
     for i in interior_gamma:
         for c in range(3):
-            cols.append([3 * i + c] * 3)
-    cols.append([3 * 1 + 0, 3 * 1 + 1, 3 * 1 + 2])  # alpha_0 moves G_1 along t_start
-    cols.append([3 * (n - 2) + 0, 3 * (n - 2) + 1, 3 * (n - 2) + 2])  # alpha_1 moves G_{n-2}
+            cols.append([7 * i + c] * 3)
+    cols.append([7 * 1 + 0, 7 * 1 + 1, 7 * 1 + 2])  # alpha_0 moves G_1 along t_start
+    cols.append([7 * (n - 2) + 0, 7 * (n - 2) + 1, 7 * (n - 2) + 2])  # alpha_1 moves G_{n-2}
     for i in interior_E:
         for c in range(3):
-            cols.append([3 * n + 3 * i + c] * 3)
+            cols.append([7 * i + 3 + c] * 3)
     for i in interior_d0:
-        cols.append([6 * n + i] * 3)
+        cols.append([7 * i + 6] * 3)
     gather_idx = np.array(cols, dtype=np.int32)
     n_free = len(cols)
-    # Element-local Jacobian of the 14 local values w.r.t. the 7(p+1) element control values,
-    # laid out as [G (p+1, 3), E (p+1, 3), d0 (p+1)].
-    Q = len(basis.u)
-    k = 7 * (p + 1)
-    J = np.zeros((Q, N_LOCAL, k))
-    N0, N1, N2 = basis.local
-    for a in range(p + 1):
-        for c in range(3):
-            J[:, c, 3 * a + c] = N1[:, a]
-            J[:, 3 + c, 3 * a + c] = N2[:, a]
-            J[:, 6 + c, 3 * (p + 1) + 3 * a + c] = N0[:, a]
-            J[:, 9 + c, 3 * (p + 1) + 3 * a + c] = N1[:, a]
-        J[:, 12, 6 * (p + 1) + a] = N0[:, a]
-        J[:, 13, 6 * (p + 1) + a] = N1[:, a]
-    dofs = []
-    for e in range(basis.n_elem):
-        row = [3 * (e + a) + c for a in range(p + 1) for c in range(3)]
-        row += [3 * n + 3 * (e + a) + c for a in range(p + 1) for c in range(3)]
-        row += [6 * n + e + a for a in range(p + 1)]
-        dofs.append(row)
+    # Basis value of each (slot, derivative order) pair: G slots carry orders (1, 2), E and d0
+    # slots orders (0, 1), matching the local values [G_u, G_uu, E, E_u, d0, d0_u].
+    N = basis.local  # (3, Q, p+1)
+    orders = [(1, 2)] * 3 + [(0, 1)] * 4
+    slot_basis = np.stack([np.stack([N[o] for o in orders[sl]], axis=1) for sl in range(7)], axis=1)
+    test_local = N[0] / basis.integral[basis.element[:, None] + np.arange(p + 1)[None, :]]
     return Problem(
-        disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=2 * n + 1,
+        disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=3 * n,
         gather_idx=gather_idx, interior_gamma=interior_gamma, interior_E=interior_E,
-        interior_d0=interior_d0, jac_local=J, element_dofs=np.array(dofs, dtype=np.int32),
+        interior_d0=interior_d0, slot_basis=slot_basis, test_local=test_local,
     )

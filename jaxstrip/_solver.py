@@ -215,16 +215,50 @@ class _KKT(NamedTuple):
     result: jax.Array
     grad_norm: jax.Array
     cmax: jax.Array
+    hessian: jax.Array  # at z when result == successful (the last iteration does not move)
+    factor: tuple  # (L, D): Cholesky factor of the Jacobi-scaled, shifted hessian
+    jacobian: jax.Array  # constraint Jacobian dc/dz at z
+    shifted: jax.Array
+
+
+def factorise(H):
+    """Cholesky factor of D^-1 H D^-1 + delta I, D = sqrt|diag H| (Jacobi scaling), with the
+    smallest delta in {0, 1e-10, 1e-9, ...} for which the factorisation exists.
+
+    Returns ((L, D), delta).  ``solve_factor`` applies the inverse."""
+    D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
+    Hs = H / D[:, None] / D[None, :]
+    eye = jnp.eye(H.shape[0], dtype=H.dtype)
+
+    def cond(c):
+        return (~c[1]) & (c[2] < 20)
+
+    def body(c):
+        _, _, k, delta = c
+        delta = jnp.where(delta == 0, 1e-10, 10.0 * delta)
+        L = jnp.linalg.cholesky(Hs + delta * eye)
+        return L, jnp.all(jnp.isfinite(L)), k + 1, delta
+
+    L0 = jnp.linalg.cholesky(Hs)
+    L, ok, _, delta = jax.lax.while_loop(cond, body, (L0, jnp.all(jnp.isfinite(L0)), jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
+    return (L, D), delta
+
+
+def solve_factor(factor, b):
+    L, D = factor
+    Db = b / D if b.ndim == 1 else b / D[:, None]
+    x = jax.scipy.linalg.cho_solve((L, True), Db)
+    return x / D if b.ndim == 1 else x / D[:, None]
 
 
 def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_steps):
     """Primal-dual Newton on the KKT conditions of  min Xi  s.t.  c(z) = 0.
 
     Each step solves  [H  C^T M; M C  0] [dz; dnu] = -[grad Phi; M c]  by a Schur complement on
-    the Cholesky factor of H (the Hessian of the augmented Lagrangian Phi, shifted where it is
-    indefinite), updates the multipliers to nu + dnu, and backtracks on Phi with the new
-    multipliers.  mu only convexifies Phi; it is not raised, so the Hessian stays well conditioned
-    while the constraints converge quadratically with z.
+    the Cholesky factor of H (the Hessian of the augmented Lagrangian Phi, Jacobi-scaled and
+    shifted where it is indefinite), updates the multipliers to nu + dnu, and backtracks on Phi
+    with the new multipliers.  mu only convexifies Phi and is not raised, so the Hessian stays
+    well conditioned while the constraints converge quadratically with z.
     """
     m = problem.constraint_weights()
 
@@ -246,30 +280,9 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         gnorm = jnp.max(jnp.abs(g))
         cmax = jnp.max(jnp.abs(c))
         done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
-
-        scale = jnp.maximum(jnp.max(jnp.abs(jnp.diag(H))), 1e-12)
-        eye = jnp.eye(H.shape[0], dtype=H.dtype)
-
-        def chol_cond(cc):
-            return (~cc[1]) & (cc[2] < 25)
-
-        def chol_body(cc):
-            _, _, k, delta = cc
-            delta = jnp.where(delta == 0, 1e-10 * scale, 10.0 * delta)
-            L = jnp.linalg.cholesky(H + delta * eye)
-            return L, jnp.all(jnp.isfinite(L)), k + 1, delta
-
-        L0 = jnp.linalg.cholesky(H)
-        L, chol_ok, _, delta = jax.lax.while_loop(
-            chol_cond, chol_body, (L0, jnp.all(jnp.isfinite(L0)), jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
-        solve = lambda b: jax.scipy.linalg.cho_solve((L, True), b)
-        Hg = solve(g)
-        HC = solve(C.T * m[None, :])  # H^-1 C^T M
-        S = (C * m[:, None]) @ HC  # M C H^-1 C^T M
-        S = S + 1e-14 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
-        rhs = m * c - (C * m[:, None]) @ Hg
-        dnu = jnp.linalg.solve(S, rhs)
-        dz = -(Hg + HC @ dnu)
+        factor, delta = factorise(H)
+        CM = C * m[:, None]
+        dz, dnu = kkt_solve(factor, C, m, g, c)
         lam_new = lam + mu * c + dnu
 
         # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
@@ -283,16 +296,23 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
         dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
         lam_new = jnp.where(at_saddle, lam, lam_new)
-        g_new = grad(z, data, lam_new, mu)
+        # grad Phi is affine in the multipliers: grad Phi(lam') = grad Phi(lam) + C^T M (lam' - lam).
+        g_new = g + CM.T @ (lam_new - lam)
         slope = jnp.dot(g_new, dz)
         # Not a descent direction for the merit function: fall back to the primal Newton step.
-        dz = jnp.where((slope < 0) | at_saddle, dz, -solve(g_new))
+        dz = jnp.where((slope < 0) | at_saddle, dz, -solve_factor(factor, g_new))
         slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
         f1 = phi(z, lam_new)
+        # When the predicted decrease is below the round-off of Phi, the merit function cannot
+        # judge the step; near a solution the full Newton step is then the right one.
+        roundoff = -slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1))
+
+        def accept(a, fa):
+            return (fa <= f1 + 1e-4 * a * slope) | (roundoff & jnp.isfinite(fa) & (a == 1.0))
 
         def ls_cond(cc):
             a, fa, k = cc
-            return (~(fa <= f1 + 1e-4 * a * slope)) & (k < 40)
+            return (~accept(a, fa)) & (k < 40)
 
         def ls_body(cc):
             a, _, k = cc
@@ -300,7 +320,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             return a, phi(z + a * dz, lam_new), k + 1
 
         a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), phi(z + dz, lam_new), jnp.asarray(0)))
-        ls_ok = fa <= f1 + 1e-4 * a * slope
+        ls_ok = accept(a, fa)
         tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
                (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
         finite = jnp.isfinite(f0) & jnp.all(jnp.isfinite(g))
@@ -313,10 +333,13 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             jnp.where(advance, z + a * dz, z),
             jnp.where(advance, lam_new, lam),
             s.steps + (~done).astype(int),
-            result, gnorm, cmax,
+            result, gnorm, cmax, H, factor, C, delta > 0,
         )
 
-    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf))
+    N = z.shape[0]
+    zeros = jnp.zeros((N, N), z.dtype)
+    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
+              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((m.shape[0], N), z.dtype), jnp.asarray(False))
     s = jax.lax.while_loop(cond, body, s0)
     return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
 
@@ -365,10 +388,36 @@ class _Outer(NamedTuple):
     result: jax.Array
 
 
-def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data, gtol, ctol, mu_max):
+class Stage(NamedTuple):
+    """A constrained minimisation at fixed clamp poses, with the Hessian at its end point."""
+
+    z: jax.Array
+    lam: jax.Array
+    mu: jax.Array
+    result: jax.Array
+    steps: jax.Array
+    hessian: jax.Array
+    factor: tuple
+    jacobian: jax.Array
+
+
+def kkt_solve(factor, C, m, g, c):
+    """Solve [H  C^T M; M C  0] [dz; dnu] = -[g; M c] with H^-1 from ``factor``."""
+    CM = C * m[:, None]
+    Hg = solve_factor(factor, g)
+    HC = solve_factor(factor, CM.T)
+    S = CM @ HC
+    S = S + 1e-14 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
+    dnu = jnp.linalg.solve(S, m * c - CM @ Hg)
+    return -(Hg + HC @ dnu), dnu
+
+
+def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data, gtol, ctol, mu_max) -> Stage:
     if opts.method == "newton" and opts.constraints == "augmented_lagrangian":
         r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton)
-        return _Outer(r.z, r.lam, mu, r.cmax, r.steps, jnp.asarray(1), r.result)
+        return Stage(r.z, r.lam, mu, r.result, r.steps, r.hessian, r.factor, r.jacobian)
+
+    # Multiplier (or penalty) updates around an unconstrained inner minimiser.
     inner = newton_minimise if opts.method == "newton" else lbfgs_minimise
     max_inner = opts.max_newton if opts.method == "newton" else opts.max_lbfgs
     penalty = opts.constraints == "penalty"
@@ -391,21 +440,16 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
         stuck = (~met) & (s.mu >= mu_max) & (cmax > 0.25 * s.cmax)
         result = jnp.where(met, 0, jnp.where(failed, r.result, jnp.where(stuck, int(RESULTS.constraints_not_met), -1)))
         keep = met | failed
-        return _Outer(
-            r.z,
-            jnp.where(keep, s.lam, lam_new),
-            jnp.where(keep, s.mu, mu_new),
-            cmax,
-            s.steps + r.steps,
-            s.outer + 1,
-            result,
-        )
+        return _Outer(r.z, jnp.where(keep, s.lam, lam_new), jnp.where(keep, s.mu, mu_new), cmax,
+                      s.steps + r.steps, s.outer + 1, result)
 
     s = jax.lax.while_loop(
         cond, body, _Outer(z, lam, mu, jnp.asarray(jnp.inf), jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
     )
     result = jnp.where(s.result == -1, int(RESULTS.constraints_not_met), s.result)
-    return s._replace(result=result)
+    H, C = problem.hessian_and_jacobian(s.z, data, s.lam, s.mu)
+    factor, _ = factorise(H)
+    return Stage(s.z, s.lam, s.mu, result, s.steps, H, factor, C)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -434,59 +478,67 @@ def interpolate_data(a: SceneData, b: SceneData, h):
 class _Cont(NamedTuple):
     h: jax.Array
     dh: jax.Array
-    z: jax.Array
-    lam: jax.Array
-    mu: jax.Array
+    started: jax.Array
+    stage: Stage
     steps: jax.Array
     stages: jax.Array
     result: jax.Array
 
 
 def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData, data: SceneData,
-               tols: Tolerances, first_step):
+               tols: Tolerances, first_step) -> tuple[Stage, jax.Array, jax.Array]:
     """Follow the clamp poses from ``data0`` (where z0, lam0 is an equilibrium) to ``data``.
 
-    Returns (z, lam, mu, result, inner steps, continuation stages)."""
+    The first stage re-solves at h = 0, which also provides the Hessian for the first predictor.
+    Every later stage predicts with the tangent of the equilibrium path, dz/dh = -H^-1 d(grad)/dh
+    (implicit function theorem; d(grad)/dh by a forward difference of the gradient), and corrects
+    with the constrained minimiser.  Returns (final stage, inner iterations, stages).
+    """
+    grad = jax.grad(problem.objective)
+    m = problem.constraint_weights()
 
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
 
-    def tangent(z, lam, mu, h):
-        """dz/dh along the equilibrium path (implicit function theorem): H dz/dh = -d(grad)/dh."""
-        d = interpolate_data(data0, data, h)
-        grad_h = lambda hh: jax.grad(problem.objective)(z, interpolate_data(data0, data, hh), lam, mu)
-        b = jax.jvp(grad_h, (h,), (jnp.ones_like(h),))[1]
-        H = problem.hessian(z, d, lam, mu)
-        dz, _, ok = _shifted_cholesky_solve(H, b)
-        return jnp.where(ok & jnp.all(jnp.isfinite(dz)), dz, 0.0)
-
     def body(s):
-        h_try = jnp.minimum(1.0, s.h + s.dh)
+        h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
         final = h_try >= 1.0
         d = interpolate_data(data0, data, h_try)
         gtol = jnp.where(final, tols.gradient, tols.loose_gradient)
         ctol = jnp.where(final, tols.constraint, tols.loose_constraint)
-        # Euler predictor: follow the tangent of the equilibrium path, then correct.
-        z_pred = s.z + (h_try - s.h) * tangent(s.z, s.lam, s.mu, s.h)
-        r = constrained_minimise(problem, opts, z_pred, s.lam, s.mu,
-                                 d, gtol, ctol, tols.mu_max)
+        st = s.stage
+        # Euler predictor along the tangent of the equilibrium path of Phi at fixed multipliers,
+        # dz/dh = -H^-1 d(grad Phi)/dh (forward difference in h).  The tangent of the full KKT
+        # system would be singular at the straight strip under end shortening (a bifurcation);
+        # Phi's Hessian is not, and its tangent leans towards the branch the clamps' rotation
+        # selects, so the continuation picks the branch connected to the unstressed strip.
+        eps = 1e-7
+        dg = (grad(st.z, interpolate_data(data0, data, s.h + eps), st.lam, st.mu)
+              - grad(st.z, interpolate_data(data0, data, s.h), st.lam, st.mu)) / eps
+        dz = -solve_factor(st.factor, dg)
+        step = h_try - s.h
+        # Cap the predicted displacement of the control points at 5% of the length.
+        cap = jnp.minimum(1.0, 0.05 / jnp.maximum(step * jnp.max(jnp.abs(dz)), 1e-300))
+        pred_ok = s.started & jnp.all(jnp.isfinite(dz))
+        z_pred = jnp.where(pred_ok, st.z + cap * step * dz, st.z)
+        lam_pred = st.lam
+        r = constrained_minimise(problem, opts, z_pred, lam_pred, st.mu, d, gtol, ctol, tols.mu_max)
         ok = r.result == 0
         h = jnp.where(ok, h_try, s.h)
-        dh = jnp.where(ok, jnp.minimum(2.0 * s.dh, opts.max_step), 0.5 * s.dh)
-        result = jnp.where(ok & final, 0, jnp.where(dh < opts.min_step,
-                                                    jnp.where(final, r.result, int(RESULTS.continuation_failed)), -1))
-        return _Cont(
-            h, dh,
-            jnp.where(ok, r.z, s.z),
-            jnp.where(ok, r.lam, s.lam),
-            jnp.where(ok, r.mu, s.mu),
-            s.steps + r.steps,
-            s.stages + 1,
-            result,
-        )
+        dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)
+        result = jnp.where(ok & final, 0, jnp.where(
+            dh < opts.min_step, jnp.where(final, r.result, int(RESULTS.continuation_failed)), -1))
+        # A failed first stage (h = 0) means the start state is not an equilibrium at all.
+        result = jnp.where(~s.started & ~ok, r.result, result)
+        stage = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), r, st)
+        return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result)
 
-    s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), z0, lam0, tols.mu0,
+    N = z0.shape[0]
+    zeros = jnp.zeros((N, N), z0.dtype)
+    stage0 = Stage(z0, lam0, tols.mu0, jnp.asarray(-1), jnp.asarray(0), zeros, (zeros, jnp.ones(N, z0.dtype)),
+                   jnp.zeros((problem.n_constraints, N), z0.dtype))
+    s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), jnp.asarray(False), stage0,
                jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
-    return s.z, s.lam, s.mu, result, s.steps, s.stages
+    return s.stage._replace(result=result), s.steps, s.stages

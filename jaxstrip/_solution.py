@@ -1,0 +1,238 @@
+"""The result of a solve: a pytree of arrays, so solves can be jitted, vmapped and differentiated."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._basis import evaluate_basis, make_basis
+from ._energy import point_quantities_batched
+from ._geometry import normalise, safe_norm
+from ._problem import Problem, SceneData
+from ._scene import Scene
+from ._solver import MESSAGES, RESULTS
+
+__all__ = ["Solution", "Reaction", "Reactions", "SolveError"]
+
+
+class SolveError(RuntimeError):
+    """Raised by ``solve(..., throw=True)`` when the solve did not converge."""
+
+
+def _register(cls, meta=()):
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    data = [n for n in names if n not in meta]
+    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=list(meta))
+
+
+@_register
+class Reaction:
+    """Force and moment that a clamp exerts on the strip: the derivatives of the equilibrium
+    energy with respect to the clamp's position (force, N for SI input) and to a rotation of the
+    clamp about its own point (moment, N m), in world axes."""
+
+    force: jax.Array
+    moment: jax.Array
+
+
+@_register
+class Reactions:
+    start: Reaction
+    end: Reaction
+
+
+class _Meta:
+    """Static part of a Solution (hashable): the discrete problem and the method used."""
+
+    def __init__(self, problem: Problem, method: str, constraints: str):
+        self.problem, self.method, self.constraints = problem, method, constraints
+
+    def __hash__(self):
+        return hash((id(self.problem), self.method, self.constraints))
+
+    def __eq__(self, other):
+        return isinstance(other, _Meta) and (self.problem, self.method, self.constraints) == (
+            other.problem, other.method, other.constraints)
+
+
+@dataclasses.dataclass(frozen=True)
+class Solution:
+    """An equilibrium (or a failed attempt: check ``converged``).
+
+    Attributes:
+      scene: the Scene that was solved.
+      energy: bending energy (units of the input: J for SI).
+      result: a ``RESULTS`` code; ``reason`` gives the message.
+      reactions: ``.start`` and ``.end``, each a Reaction (force, moment).
+      stats: dict of diagnostics (see ``docs/solution.md``): iterations, continuation stages,
+        constraint violations (dimensionless), regularity margin, Hessian condition number,
+        smallest Hessian eigenvalue, wall time.
+    """
+
+    scene: Scene
+    control: tuple  # (G, E, d0): dimensionless control values, start clamp at the origin
+    multipliers: jax.Array
+    penalty: jax.Array
+    result: jax.Array
+    energy: jax.Array
+    reactions: Reactions
+    diagnostics: dict
+    meta: _Meta
+
+    @property
+    def converged(self):
+        r = self.result
+        return bool(r == 0) if not isinstance(r, jax.core.Tracer) and jnp.ndim(r) == 0 else r == 0
+
+    @property
+    def reason(self) -> str:
+        r = np.asarray(self.result)
+        if r.ndim:
+            return [MESSAGES[RESULTS(int(x))] for x in r.ravel()]
+        return MESSAGES[RESULTS(int(r))]
+
+    @property
+    def stats(self) -> dict:
+        out = {k: v for k, v in self.diagnostics.items()}
+        out.update(method=self.meta.method, constraints=self.meta.constraints,
+                   width_term=self.meta.problem.model.width_term,
+                   clamp_ruling=self.meta.problem.model.clamp_ruling,
+                   n_control=self.meta.problem.disc.n_control, degree=self.meta.problem.disc.degree,
+                   n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged, reason=self.reason)
+        return out
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, n: int = 101, *, allow_unconverged: bool = False):
+        """(s, position, director) at n uniform arc lengths s in [0, L] (world units).
+
+        position and director have shape (n, 3); the director d = d0 t + e is the ruling
+        direction, scaled so that its component normal to the tangent has unit length.  Raises
+        SolveError for a failed solve unless ``allow_unconverged``.
+        """
+        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
+            if not bool(np.all(np.asarray(self.result) == 0)):
+                raise SolveError(f"no equilibrium to sample: {self.reason}")
+        return _sample(self, n)
+
+    def surface(self, n_length: int = 101, n_width: int = 5, *, allow_unconverged: bool = False):
+        """Surface points (n_length, n_width, 3) at uniform arc length and uniform width
+        coordinate v in [-b/2, b/2] along the rulings: phi(s, v) = gamma(s) + v d(s)."""
+        s, x, d = self.sample(n_length, allow_unconverged=allow_unconverged)
+        b = self.scene.strip.width
+        v = jnp.linspace(-0.5, 0.5, n_width) * b
+        return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
+
+    def fields(self, n: int = 101):
+        """Dimensionless curvature fields at n uniform arc lengths: dict with s (world units),
+        kappa_n, kappa_g, tau_g (times L), d0, and the bending energy density per unit length
+        (units of energy / length)."""
+        return _fields(self, n)
+
+
+def _solution_flatten(sol):
+    children = (sol.scene, sol.control, sol.multipliers, sol.penalty, sol.result, sol.energy,
+                sol.reactions, sol.diagnostics)
+    return children, sol.meta
+
+
+def _solution_unflatten(meta, children):
+    return Solution(*children, meta)
+
+
+jax.tree_util.register_pytree_node(Solution, _solution_flatten, _solution_unflatten)
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluation along the solved curve
+
+
+def _curve_eval(problem: Problem, control, u):
+    """Local values (len(u), 14) and positions at traced parameters u."""
+    G, E, d0 = control
+    B0 = evaluate_basis(problem.basis, u, 0)
+    B1 = evaluate_basis(problem.basis, u, 1)
+    B2 = evaluate_basis(problem.basis, u, 2)
+    v = jnp.concatenate([B1 @ G, B2 @ G, B0 @ E, B1 @ E, (B0 @ d0)[:, None], (B1 @ d0)[:, None]], 1)
+    return v, B0 @ G
+
+
+def _arc_length_table(problem: Problem, control):
+    """Cumulative arc length at the knots (element boundaries), 16-point Gauss per element."""
+    b = problem.basis
+    fine = make_basis(b.n, b.degree, 16)
+    G = control[0]
+    speed = safe_norm(jnp.asarray(fine.values[1]) @ G)
+    per_elem = (jnp.asarray(fine.weight) * speed).reshape(b.n_elem, 16).sum(axis=1)
+    return jnp.concatenate([jnp.zeros(1), jnp.cumsum(per_elem)])
+
+
+def _arc_length(problem: Problem, control, table, u):
+    b = problem.basis
+    G = control[0]
+    h = 1.0 / b.n_elem
+    e = jnp.clip(jnp.floor(u / h).astype(int), 0, b.n_elem - 1)
+    left = e * h
+    xg, wg = np.polynomial.legendre.leggauss(16)
+    nodes = left[:, None] + (u - left)[:, None] * 0.5 * (jnp.asarray(xg)[None, :] + 1.0)
+    B1 = evaluate_basis(b, nodes, 1)  # (m, 16, n)
+    speed = safe_norm(B1 @ G)
+    return table[e] + 0.5 * (u - left) * (speed @ jnp.asarray(wg))
+
+
+def _uniform_parameters(problem: Problem, control, n):
+    """Parameters u_i with arc length s(u_i) = i / (n - 1) * s(1) (Newton on s(u))."""
+    table = _arc_length_table(problem, control)
+    total = table[-1]
+    target = jnp.linspace(0.0, 1.0, n) * total
+    G = control[0]
+    u = jnp.linspace(0.0, 1.0, n)
+    for _ in range(4):
+        s = _arc_length(problem, control, table, u)
+        speed = safe_norm(evaluate_basis(problem.basis, u, 1) @ G)
+        u = jnp.clip(u - (s - target) / speed, 0.0, 1.0)
+    return u, target
+
+
+def _sample(sol: Solution, n: int):
+    problem = sol.meta.problem
+    L = sol.scene.strip.length
+    u, s = _uniform_parameters(problem, sol.control, n)
+    v, x = _curve_eval(problem, sol.control, u)
+    t = normalise(v[:, 0:3])
+    E = v[:, 6:9]
+    e = normalise(E - jnp.sum(E * t, 1, keepdims=True) * t)
+    d = v[:, 12:13] * t + e
+    return s * L, sol.scene.start.position + L * x, d
+
+
+def _fields(sol: Solution, n: int):
+    problem = sol.meta.problem
+    L = sol.scene.strip.length
+    data = scene_data(sol.scene)
+    u, s = _uniform_parameters(problem, sol.control, n)
+    v, _ = _curve_eval(problem, sol.control, u)
+    pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
+    B = sol.scene.strip.bending_stiffness
+    # energy per unit u -> per unit arc length: divide by the speed; B / L^2 per unit length.
+    return dict(s=s * L, kappa_n=pq["kn"], kappa_g=pq["kg"], tau_g=pq["tg"], d0=v[:, 12],
+                energy_density=pq["energy"] / pq["speed"] * B / L**2, regularity=pq["x"])
+
+
+def scene_data(scene: Scene) -> SceneData:
+    """Dimensionless SceneData: lengths / L with the start clamp at the origin."""
+    from ._geometry import clamp_frame
+
+    L = jnp.asarray(scene.strip.length, dtype=float)
+    t0, e0, _ = clamp_frame(jnp.asarray(scene.start.tangent, float), jnp.asarray(scene.start.width_direction, float))
+    t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
+    p0 = jnp.asarray(scene.start.position, float)
+    p1 = (jnp.asarray(scene.end.position, float) - p0) / L
+    return SceneData(
+        wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
+        kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
+        p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1,
+    )

@@ -1,0 +1,171 @@
+"""``solve``: the public entry point."""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._basis import make_basis
+from ._energy import point_quantities_batched
+from ._geometry import rotation_matrix
+from ._problem import Problem, SceneData, make_problem
+from ._scene import Discretisation, InvalidSceneError, Model, Scene
+from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
+from ._solver import RESULTS, SolverOptions, default_tolerances, run_solver
+
+__all__ = ["solve"]
+
+METHODS = ("newton", "lbfgs")
+CONSTRAINTS = ("augmented_lagrangian", "penalty")
+
+
+def _is_traced(*trees):
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
+
+
+def _rotate_frame(data: SceneData, which: str, w):
+    R = rotation_matrix(w)
+    if which == "start":
+        return SceneData(data.wbar, data.kg0, data.p0, R @ data.t0, R @ data.e0, data.p1, data.t1, data.e1)
+    return SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, data.p1, R @ data.t1, R @ data.e1)
+
+
+def _reactions(problem: Problem, z, data, lam, mu):
+    """Reactions as derivatives of the augmented Lagrangian with respect to the clamp poses, at
+    fixed free unknowns: by the envelope theorem this is the derivative of the equilibrium energy
+    (the eliminated control values move with the clamps)."""
+    def f(p0, p1, w0, w1):
+        d = _rotate_frame(_rotate_frame(data, "start", w0), "end", w1)
+        d = SceneData(d.wbar, d.kg0, d.p0 + p0, d.t0, d.e0, d.p1 + p1, d.t1, d.e1)
+        return problem.objective(z, d, lam, mu)
+
+    zero = jnp.zeros(3)
+    f0, f1, m0, m1 = jax.grad(f, argnums=(0, 1, 2, 3))(zero, zero, zero, zero)
+    return (f0, m0), (f1, m1)
+
+
+def _diagnostics(problem: Problem, z, data, lam, mu, H):
+    b = problem.basis
+    fine = make_basis(b.n, b.degree, 16)
+    G, E, d0 = problem.expand(z, data)
+    B0, B1, B2 = (jnp.asarray(a) for a in fine.values)
+    v = jnp.concatenate([B1 @ G, B2 @ G, B0 @ E, B1 @ E, (B0 @ d0)[:, None], (B1 @ d0)[:, None]], 1)
+    pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
+    s = pq["speed"]
+    # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.
+    D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
+    eig = jnp.linalg.eigvalsh(H / D[:, None] / D[None, :])
+    absmax = jnp.max(jnp.abs(eig))
+    absmin = jnp.min(jnp.abs(eig))
+    return dict(
+        stretch=jnp.abs(jnp.dot(jnp.asarray(fine.weight), s) - 1.0),
+        speed_deviation=jnp.max(jnp.abs(s - 1.0)),
+        developability=jnp.max(jnp.abs(pq["dev"] / s)),
+        geodesic_curvature=jnp.max(jnp.abs(pq["geo"] / s)),
+        regularity_margin=1.0 - jnp.max(jnp.abs(pq["x"])),
+        width_gauge=jnp.max(pq["gauge"]),
+        hessian_condition=absmax / absmin,
+        hessian_min_eigenvalue=eig[0],
+    )
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled(problem: Problem, opts: SolverOptions):
+    """The jitted solve for one discretisation, model and method (cached)."""
+
+    def run(z0, lam0, data0, data, tols, first_step, bending_stiffness, length):
+        stage, steps, stages = run_solver(problem, opts, z0, lam0, data0, data, tols, first_step)
+        z, lam, mu, result = stage.z, stage.lam, stage.mu, stage.result
+        diag = _diagnostics(problem, z, data, lam, mu, stage.hessian)
+        energy = problem.energy(z, data)
+        ok = (result == 0)
+        result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
+        result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
+        (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
+        scale_e = bending_stiffness / length
+        reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
+                              Reaction(f1 * scale_e / length, m1 * scale_e))
+        diag = dict(diag, iterations=steps, continuation_stages=stages,
+                    max_constraint_violation=jnp.maximum(diag["developability"], diag["geodesic_curvature"]))
+        diag["max_constraint_violation"] = jnp.maximum(diag["max_constraint_violation"], diag["stretch"])
+        return problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag
+
+    return jax.jit(run)
+
+
+def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
+          model: Model | None = None, discretisation: Discretisation | None = None,
+          constraints: str = "augmented_lagrangian", tol=1e-10, throw: bool = True) -> Solution:
+    """Static equilibrium of a clamped developable strip.
+
+    Args:
+      scene: the strip and its two clamps.
+      method: ``"newton"`` (exact Hessian, default) or ``"lbfgs"`` (optax L-BFGS on the same
+        functional).
+      init: a previous Solution with the same model and discretisation to start from (its clamp
+        poses are continued to this scene's).  By default the solve starts from the unstressed
+        flat strip at the start clamp and continues the end clamp to its pose, which selects the
+        branch connected to the unstressed strip.
+      model: width term (Wunderlich or Sadowsky) and the ruling condition at the clamps.
+      discretisation: B-spline control values per field, degree, Gauss points per span.
+      constraints: ``"augmented_lagrangian"`` (default; primal-dual Newton on the KKT system) or
+        ``"penalty"`` (the paper's rising penalty weights).
+      tol: tolerance on the gradient (relative to the energy scale B / L) and on the averaged
+        constraint residuals (dimensionless); may be an array.
+      throw: raise SolveError when the solve fails (only outside jit / vmap; under
+        transformations check ``Solution.converged``).
+
+    Returns a Solution.  A failed solve has ``converged == False`` and a ``reason``; its
+    ``sample`` refuses to present the last iterate as an equilibrium.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
+    if method not in METHODS:
+        raise InvalidSceneError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if constraints not in CONSTRAINTS:
+        raise InvalidSceneError(f"unknown constraints {constraints!r}; choose one of {', '.join(CONSTRAINTS)}")
+    model = model or Model()
+    discretisation = discretisation or Discretisation()
+    problem = make_problem(discretisation, model)
+    opts = SolverOptions(method=method, constraints=constraints)
+    data = scene_data(scene)
+    L = jnp.asarray(scene.strip.length, float)
+    if init is None:
+        (G, E, d0), (p1, t1, e1) = problem.stress_free(data)
+        data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
+        lam0 = jnp.zeros(problem.n_constraints)
+        first_step = opts.first_step
+    else:
+        if not isinstance(init, Solution):
+            raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
+        if init.meta.problem is not problem:
+            raise InvalidSceneError(
+                "init was solved with another model or discretisation; pass the same model= and "
+                "discretisation= as for init"
+            )
+        shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
+        ratio = jnp.asarray(init.scene.strip.length, float) / L
+        G0, E, d0 = init.control
+        G = shift[None] + ratio * G0
+        old = scene_data(init.scene)
+        data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
+        lam0 = init.multipliers
+        first_step = 1.0
+    z0 = problem.compress(G, E, d0, data0)
+    tols = default_tolerances(tol)
+    traced = _is_traced(scene, init, tol)
+    t_start = time.perf_counter()
+    control, lam, mu, result, energy, reactions, diag = _compiled(problem, opts)(
+        z0, lam0, data0, data, tols, jnp.asarray(first_step, float),
+        scene.strip.bending_stiffness, L)
+    if not traced:
+        jax.block_until_ready(energy)
+        diag = dict(diag, solve_time_s=time.perf_counter() - t_start)
+    sol = Solution(scene, control, lam, mu, result, energy, reactions, diag, _Meta(problem, method, constraints))
+    if throw and not traced and not bool(np.all(np.asarray(result) == 0)):
+        raise SolveError(f"solve failed: {sol.reason}")
+    return sol
