@@ -13,10 +13,14 @@ from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene, Stri
 from ._solution import Reaction, Reactions, Solution, SolveError  # noqa: E402
 from ._solve import solve  # noqa: E402
 from ._solver import MESSAGES, RESULTS  # noqa: E402
+from ._io import load_scene, read_result, save_scene, write_result  # noqa: E402
+from ._plot import plot_fields, plot_solution, plot_solutions  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Clamp", "Discretisation", "InvalidSceneError", "Model", "Scene", "Strip",
     "Reaction", "Reactions", "Solution", "SolveError", "solve", "MESSAGES", "RESULTS",
+    "load_scene", "save_scene", "write_result", "read_result",
+    "plot_solution", "plot_fields", "plot_solutions",
 ]

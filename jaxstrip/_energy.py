@@ -49,6 +49,8 @@ __all__ = ["wunderlich_V", "point_quantities", "N_LOCAL"]
 
 # Local field values at a quadrature point: gamma_u (3), gamma_uu (3), E (3), E_u (3), d0, d0_u.
 N_LOCAL = 14
+# Relative to GAUGE_WEIGHT (1e2): an absolute weight of 1e-8 B/L on int d0_u^2 du.
+RULING_SMOOTHING = 1e-10
 
 
 def wunderlich_V(x):
@@ -124,7 +126,11 @@ def point_quantities(v, wbar, kg0, width_term):
     e, ed, Et = width_from_vector(gd, gdd, E, Ed)
     s, t, td, eta, kn, kg, tg = darboux(gd, gdd, e, ed)
     energy, dev, geo, x = strip_densities(s, kn, kg, tg, d0, d0d, wbar, kg0, width_term)
-    gauge = Et**2 + (jnp.dot(E, E) - 1.0) ** 2
+    # The gauge of E, and a faint smoothing of d0: where the strip is flat (kappa_n = 0) the
+    # rulings are undetermined (any d0 describes the same flat surface) and the Hessian would be
+    # singular.  RULING_SMOOTHING * d0_u^2 picks the smoothest rulings there and changes the
+    # energy elsewhere by a relative amount of that order (1e-10).
+    gauge = Et**2 + (jnp.dot(E, E) - 1.0) ** 2 + RULING_SMOOTHING * d0d * d0d
     par = (s - 1.0) ** 2
     return dict(energy=energy, dev=dev, geo=geo, length=s, gauge=gauge, par=par, x=x,
                 kn=kn, kg=kg, tg=tg, speed=s)

@@ -226,7 +226,8 @@ def factorise(H):
     smallest delta in {0, 1e-10, 1e-9, ...} for which the factorisation exists.
 
     Returns ((L, D), delta).  ``solve_factor`` applies the inverse."""
-    D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
+    dH = jnp.abs(jnp.diag(H))
+    D = jnp.sqrt(jnp.maximum(dH, 1e-12 * jnp.max(dH)))
     Hs = H / D[:, None] / D[None, :]
     eye = jnp.eye(H.shape[0], dtype=H.dtype)
 
@@ -305,7 +306,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         f1 = phi(z, lam_new)
         # When the predicted decrease is below the round-off of Phi, the merit function cannot
         # judge the step; near a solution the full Newton step is then the right one.
-        roundoff = -slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1))
+        roundoff = (slope <= 0) & (-slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1)))
 
         def accept(a, fa):
             return (fa <= f1 + 1e-4 * a * slope) | (roundoff & jnp.isfinite(fa) & (a == 1.0))
@@ -407,7 +408,10 @@ def kkt_solve(factor, C, m, g, c):
     Hg = solve_factor(factor, g)
     HC = solve_factor(factor, CM.T)
     S = CM @ HC
-    S = S + 1e-14 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
+    # Dual regularisation [H C^T M; M C -delta I]: at flat states the linearised constraints are
+    # rank deficient (out-of-plane motions enter them only quadratically), and without it the
+    # multiplier step would be arbitrary there.
+    S = S + 1e-8 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
     dnu = jnp.linalg.solve(S, m * c - CM @ Hg)
     return -(Hg + HC @ dnu), dnu
 
@@ -504,8 +508,12 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
         final = h_try >= 1.0
         d = interpolate_data(data0, data, h_try)
-        gtol = jnp.where(final, tols.gradient, tols.loose_gradient)
-        ctol = jnp.where(final, tols.constraint, tols.loose_constraint)
+        # The start state is taken as it is (tolerances inf: the stage only evaluates the
+        # Hessian for the first predictor).  For a curved band the fitted unstressed arc satisfies
+        # the discrete constraints only to discretisation accuracy, and flat states are where the
+        # linearised constraints are rank deficient, so insisting on convergence there is futile.
+        gtol = jnp.where(final, tols.gradient, jnp.where(s.started, tols.loose_gradient, jnp.inf))
+        ctol = jnp.where(final, tols.constraint, jnp.where(s.started, tols.loose_constraint, jnp.inf))
         st = s.stage
         # Euler predictor along the tangent of the equilibrium path of Phi at fixed multipliers,
         # dz/dh = -H^-1 d(grad Phi)/dh (forward difference in h).  The tangent of the full KKT
