@@ -160,7 +160,7 @@ def _clamp(name, table):
     try:
         return Clamp(**values)
     except InvalidSceneError as e:
-        raise InvalidSceneError(f"[{name}] {e}") from None
+        raise InvalidSceneError(f"[{name}] {str(e).removeprefix('clamp ')}") from None
 
 
 def scene_from_dict(doc: dict):
@@ -184,10 +184,11 @@ def scene_from_dict(doc: dict):
 
     strip_t = doc["strip"]
     _check_keys("strip", strip_t, _TABLES["strip"], _STRIP_REQUIRED)
+    values = {k: _number("strip", k, v) for k, v in strip_t.items()}
     try:
-        strip = Strip(**{k: _number("strip", k, v) for k, v in strip_t.items()})
+        strip = Strip(**values)
     except InvalidSceneError as e:
-        raise InvalidSceneError(f"[strip] {e}") from None
+        raise InvalidSceneError(f"[strip] {str(e).removeprefix('strip ')}") from None
     start = _clamp("start", doc["start"])
     end = _clamp("end", doc["end"])
     scene = Scene(strip, start, end)

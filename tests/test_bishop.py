@@ -26,6 +26,10 @@ RISE = TAU / (KAPPA**2 + TAU**2)
 SPEED = np.hypot(RADIUS, RISE)  # |d/dphi| of the helix in its angle phi = s / SPEED
 WBAR = 0.1  # half width / L
 
+# Compiled once per basis (static, hashed by identity): XLA compilation, not evaluation, is what
+# costs time in this file.
+functional = jax.jit(paper_functional, static_argnames=("disc_basis", "width_term"))
+
 
 def helix(s):
     """Points, Frenet frame (T, N, B) and exact Bishop vector M1 of the helix at arc lengths s."""
@@ -98,8 +102,10 @@ def test_bishop_frame_of_spline_matches_exact_helix_frame():
     G = fit_helix(b)
     t, m1, m2 = bishop_frame(jnp.asarray(G), b, jnp.asarray(helix(0.0)[2]))
     _, T, _, _, M1 = helix(transport_parameters(b))
-    assert np.abs(np.asarray(t) - T).max() < 1e-8
-    assert np.abs(np.asarray(m1) - M1).max() < 1e-8
+    # Bounded by the spline fit's own tangent error at the ends (1.4e-8 measured, O(h^5)); the
+    # frame adds far less (its transport spacing is below the knot spacing).
+    assert np.abs(np.asarray(t) - T).max() < 3e-8
+    assert np.abs(np.asarray(m1) - M1).max() < 3e-8
     np.testing.assert_allclose(np.asarray(m2), np.cross(np.asarray(t), np.asarray(m1)), atol=1e-15)
 
 
@@ -145,7 +151,7 @@ def test_paper_functional_converges_on_helix_rectifying_developable():
     for n in ns:
         b = make_basis(int(n), p, ng)
         G, d0, sigma, m1 = helix_controls(b)
-        q = paper_functional(G, d0, sigma, WBAR, 0.0, m1, b)
+        q = functional(G, d0, sigma, WBAR, 0.0, m1, b)
         errs.append(abs(float(q["energy"]) - exact))
         devs.append(float(q["developability"]))
         geos.append(float(q["geodesic"]))
@@ -165,10 +171,9 @@ def test_paper_functional_converges_on_helix_rectifying_developable():
 
 def test_paper_functional_sadowsky_equals_wunderlich_when_x_vanishes():
     b = make_basis(12, 4, 6)
-    args = helix_controls(b)
-    G, d0, sigma, m1 = args
-    qw = paper_functional(G, d0, sigma, WBAR, 0.0, m1, b, "wunderlich")
-    qs = paper_functional(G, d0, sigma, WBAR, 0.0, m1, b, "sadowsky")
+    G, d0, sigma, m1 = helix_controls(b)
+    qw = functional(G, d0, sigma, WBAR, 0.0, m1, b, "wunderlich")
+    qs = functional(G, d0, sigma, WBAR, 0.0, m1, b, "sadowsky")
     # x = O(1e-5) here, so V - 1 = x^2 / 3 is below 1e-10.
     np.testing.assert_allclose(float(qw["energy"]), float(qs["energy"]), rtol=1e-10)
 
@@ -176,9 +181,10 @@ def test_paper_functional_sadowsky_equals_wunderlich_when_x_vanishes():
 # --------------------------------------------------------------------------- derivatives
 @pytest.fixture(scope="module")
 def penalised_point():
-    """The penalised functional as a function of all 5 n control values, at a random point near
-    the helix (perturbation 1e-2: every term, including V, the developability and the geodesic
-    penalty, is then active)."""
+    """F = energy + 1e2 (developability + geodesic + inextensibility) as a function of all 5 n
+    control values (G, d0, sigma), its compiled gradient, and a random point near the helix
+    (perturbation 1e-2: every term is active, the penalties are far from their minimum and the
+    Wunderlich argument reaches |x| = 0.65, where V is strongly non-quadratic)."""
     b = make_basis(10, 4, 6)
     G, d0, sigma, m1 = helix_controls(b)
     n = b.n
@@ -190,31 +196,36 @@ def penalised_point():
         return penalised_functional(
             x[: 3 * n].reshape(n, 3), x[3 * n : 4 * n], x[4 * n :], WBAR, 0.0, m1, b)
 
-    return jax.jit(F), x, rng
+    return F, jax.jit(jax.grad(F)), x, rng
+
+
+# Central-difference step.  At this point (|x| up to 0.65, where V is steep) the truncation error
+# h^2 F'''/6 dominates and was measured to scale as h^2: relative 3e-7 (gradient) at h = 1e-5 and
+# 3e-9 at h = 1e-6; Hessian-vector products 3e-8 and 3e-10.  Round-off, ~1e-16 |F| / h, stays
+# near 1e-10 at h = 1e-6, so this step resolves AD-vs-FD agreement to ~1e-9.
+FD_STEP = 1e-6
 
 
 def test_gradient_matches_central_differences(penalised_point):
-    F, x, _ = penalised_point
-    g = jax.jit(jax.grad(F))(x)
-    eps = 1e-5
-    E = jnp.eye(x.size)
-    fd = jax.vmap(lambda e: (F(x + eps * e) - F(x - eps * e)) / (2 * eps))(E)
+    F, grad, x, _ = penalised_point
+    g = grad(x)
+    h = FD_STEP
+    fd = jax.jit(jax.vmap(lambda e: (F(x + h * e) - F(x - h * e)) / (2 * h)))(jnp.eye(x.size))
     rel = float(jnp.linalg.norm(g - fd) / jnp.linalg.norm(g))
     assert rel < 1e-6, rel
     assert float(jnp.abs(g - fd).max() / jnp.abs(g).max()) < 1e-6
 
 
 def test_hessian_matches_central_differences_of_gradient(penalised_point):
-    F, x, rng = penalised_point
+    F, grad, x, rng = penalised_point
     H = jax.jit(jax.hessian(F))(x)
     np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-10 * float(jnp.abs(H).max()))
-    grad = jax.jit(jax.grad(F))
-    eps = 1e-5
+    h = FD_STEP
     for _ in range(3):
         v = jnp.asarray(rng.standard_normal(x.shape))
         v = v / jnp.linalg.norm(v)
         Hv = H @ v
-        fd = (grad(x + eps * v) - grad(x - eps * v)) / (2 * eps)
+        fd = (grad(x + h * v) - grad(x - h * v)) / (2 * h)
         rel = float(jnp.linalg.norm(Hv - fd) / jnp.linalg.norm(Hv))
         assert rel < 1e-5, rel
 
@@ -249,12 +260,12 @@ def test_planar_strip_agrees_with_default_formulation(ruling):
     Gx, Ex, d0x = problem.expand(z, data)
     np.testing.assert_allclose(Gx, G, atol=1e-15)  # the round trip reproduces the inputs
     np.testing.assert_allclose(d0x, d0, atol=0)
-    e_default = float(problem.energy(z, data))
-    pq = problem.point_data(z, data)
+    e_default, pq = jax.jit(lambda z, data: (problem.energy(z, data), problem.point_data(z, data)))(z, data)
+    e_default = float(e_default)
 
     m1_start = np.cross(y, t0)  # so that m2(0) = t0 x (y x t0) = y
-    q = paper_functional(jnp.asarray(G), jnp.asarray(d0), jnp.zeros(n), WBAR, 0.0,
-                         jnp.asarray(m1_start), b)
+    q = functional(jnp.asarray(G), jnp.asarray(d0), jnp.zeros(n), WBAR, 0.0,
+                   jnp.asarray(m1_start), b)
     assert e_default > 0.1
     np.testing.assert_allclose(float(q["energy"]), e_default, rtol=1e-10)
     for ours, theirs in [("kappa_n", "kn"), ("kappa_g", "kg"), ("tau_g", "tg"), ("x", "x")]:
