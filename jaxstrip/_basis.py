@@ -98,48 +98,42 @@ def make_basis(n: int, degree: int, n_gauss: int) -> Basis:
     return Basis(n, degree, n_gauss, knots, u, weight, values, local, element, integral)
 
 
+@functools.lru_cache(maxsize=64)
+def _span_polynomials(n: int, degree: int) -> np.ndarray:
+    """Power-basis coefficients C[e, a, k] of the p + 1 non-zero basis functions on span e:
+    N_{e+a}(u) = sum_k C[e, a, k] x^k with x = (u - u_e) / h in [0, 1] (uniform spans)."""
+    p = degree
+    knots = clamped_uniform_knots(n, p)
+    n_elem = n - p
+    x = np.linspace(0.0, 1.0, p + 1)
+    vander = np.vander(x, p + 1, increasing=True)
+    C = np.zeros((n_elem, p + 1, p + 1))
+    for e in range(n_elem):
+        u = (e + x) / n_elem
+        vals = _design(knots, p, u, 0)[:, e : e + p + 1]  # (p+1 points, p+1 functions)
+        C[e] = np.linalg.solve(vander, vals).T
+    return C
+
+
 def evaluate_basis(basis: Basis, u, nu: int = 0):
-    """Dense basis row(s) at traced parameter values ``u`` (any shape), in JAX.
+    """Dense basis rows d^nu N_i / du^nu at traced parameters ``u`` (any shape), in JAX.
 
-    Cox–de Boor recursion on the span containing u; derivatives by forward-mode AD of the
-    recursion (exact, since the span is fixed locally).
+    Uses the exact per-span power-basis form of the uniform clamped B-splines: one gather and a
+    small polynomial evaluation, cheap to compile and to differentiate.
     """
-    knots = jnp.asarray(basis.knots)
-    p, n = basis.degree, basis.n
-
-    def row(ui):
-        span = jnp.clip(jnp.searchsorted(knots, ui, side="right") - 1, p, n - 1)
-
-        def local_values(x):
-            # Algorithm A2.2 of Piegl & Tiller, "The NURBS Book".
-            N = [jnp.ones_like(x)]
-            left = [None] * (p + 1)
-            right = [None] * (p + 1)
-            for j in range(1, p + 1):
-                left[j] = x - knots[span + 1 - j]
-                right[j] = knots[span + j] - x
-                saved = jnp.zeros_like(x)
-                new = []
-                for r in range(j):
-                    temp = N[r] / (right[r + 1] + left[j - r])
-                    new.append(saved + right[r + 1] * temp)
-                    saved = left[j - r] * temp
-                new.append(saved)
-                N = new
-            return jnp.stack(N)
-
-        f = local_values
-        for _ in range(nu):
-            f = jax_derivative(f)
-        vals = f(ui)
-        return jnp.zeros(n, dtype=vals.dtype).at[span - p + jnp.arange(p + 1)].set(vals)
-
+    n, p = basis.n, basis.degree
+    n_elem = n - p
+    C = jnp.asarray(_span_polynomials(n, p))
     u = jnp.asarray(u)
     flat = jnp.ravel(u)
-    rows = jax.vmap(row)(flat)
+    e = jnp.clip(jnp.floor(flat * n_elem).astype(int), 0, n_elem - 1)
+    x = flat * n_elem - e
+    k = np.arange(p + 1)
+    # d^nu/dx^nu x^k = k!/(k-nu)! x^(k-nu); du = dx / n_elem.
+    fact = np.array([np.prod(np.arange(kk - nu + 1, kk + 1)) if kk >= nu else 0.0 for kk in k])
+    powers = jnp.where(k[None, :] >= nu, x[:, None] ** np.maximum(k - nu, 0)[None, :], 0.0)
+    local = jnp.einsum("mak,mk->ma", C[e], powers * fact[None, :]) * float(n_elem) ** nu
+    rows = jnp.zeros((flat.shape[0], n), dtype=local.dtype)
+    cols = e[:, None] + jnp.arange(p + 1)[None, :]
+    rows = rows.at[jnp.arange(flat.shape[0])[:, None], cols].set(local)
     return rows.reshape(u.shape + (n,))
-
-
-def jax_derivative(f):
-    """d/dx of a scalar-argument function, by forward-mode AD."""
-    return lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),))[1]

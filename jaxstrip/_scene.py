@@ -217,7 +217,7 @@ class Discretisation:
     ``degree``, integrated with ``n_gauss`` Gauss points per knot span.  Defaults come from the
     convergence study in docs/convergence.md."""
 
-    n_control: int = 16
+    n_control: int = 20
     degree: int = 5
     n_gauss: int = 6
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -113,9 +114,7 @@ class Solution:
         direction, scaled so that its component normal to the tangent has unit length.  Raises
         SolveError for a failed solve unless ``allow_unconverged``.
         """
-        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
-            if not bool(np.all(np.asarray(self.result) == 0)):
-                raise SolveError(f"no equilibrium to sample: {self.reason}")
+        self._check(allow_unconverged)
         return _sample(self, n)
 
     def surface(self, n_length: int = 101, n_width: int = 5, *, allow_unconverged: bool = False):
@@ -126,11 +125,17 @@ class Solution:
         v = jnp.linspace(-0.5, 0.5, n_width) * b
         return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
 
-    def fields(self, n: int = 101):
+    def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Dimensionless curvature fields at n uniform arc lengths: dict with s (world units),
-        kappa_n, kappa_g, tau_g (times L), d0, and the bending energy density per unit length
-        (units of energy / length)."""
+        kappa_n, kappa_g, tau_g (times L), d0, the regularity variable, and the bending energy
+        density per unit length (units of energy / length)."""
+        self._check(allow_unconverged)
         return _fields(self, n)
+
+    def _check(self, allow_unconverged):
+        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
+            if not bool(np.all(np.asarray(self.result) == 0)):
+                raise SolveError(f"no equilibrium to evaluate: {self.reason}")
 
 
 def _solution_flatten(sol):
@@ -197,6 +202,7 @@ def _uniform_parameters(problem: Problem, control, n):
     return u, target
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def _sample(sol: Solution, n: int):
     problem = sol.meta.problem
     L = sol.scene.strip.length
@@ -209,6 +215,7 @@ def _sample(sol: Solution, n: int):
     return s * L, sol.scene.start.position + L * x, d
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def _fields(sol: Solution, n: int):
     problem = sol.meta.problem
     L = sol.scene.strip.length

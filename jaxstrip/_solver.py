@@ -45,8 +45,8 @@ class RESULTS(enum.IntEnum):
 MESSAGES = {
     RESULTS.successful: "converged",
     RESULTS.max_steps_reached: (
-        "the minimiser reached its iteration limit before the gradient tolerance; raise max_steps, "
-        "loosen the tolerance, or start from a nearby Solution (init=...)"
+        "the minimiser reached its iteration limit before the gradient tolerance; loosen the "
+        "tolerance, or start from a nearby Solution (init=...)"
     ),
     RESULTS.nonfinite: (
         "the iterate became non-finite (NaN or inf); the scene may be too far from any regular "
