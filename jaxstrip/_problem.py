@@ -67,6 +67,7 @@ class Problem:
     interior_d0: np.ndarray
     slot_basis: np.ndarray  # (Q, 7, 2, p+1) basis value of each (slot, order) local value
     test_local: np.ndarray  # (Q, p+1) normalised test functions M_{e+a} / m_{e+a} at the points
+    groups: np.ndarray  # (n_free,) index of the 3-vector (or scalar) each free unknown belongs to
 
     @property
     def n(self):
@@ -295,6 +296,10 @@ def make_problem(disc: Discretisation, model: Model) -> Problem:
     for i in interior_d0:
         cols.append([7 * i + 6] * 3)
     gather_idx = np.array(cols, dtype=np.int32)
+    # Free unknowns that are components of one 3-vector (G_i or E_i) share a group.
+    _, groups = np.unique(np.where(gather_idx[:, 0] % 7 < 6, gather_idx[:, 0] // 7 * 7 + gather_idx[:, 0] % 7 // 3 * 3,
+                                   gather_idx[:, 0]) + 1000000 * (np.arange(len(cols)) == len(interior_gamma) * 3)
+                          + 2000000 * (np.arange(len(cols)) == len(interior_gamma) * 3 + 1), return_inverse=True)
     n_free = len(cols)
     # Basis value of each (slot, derivative order) pair: G slots carry orders (1, 2), E and d0
     # slots orders (0, 1), matching the local values [G_u, G_uu, E, E_u, d0, d0_u].
@@ -306,4 +311,5 @@ def make_problem(disc: Discretisation, model: Model) -> Problem:
         disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=3 * n,
         gather_idx=gather_idx, interior_gamma=interior_gamma, interior_E=interior_E,
         interior_d0=interior_d0, slot_basis=slot_basis, test_local=test_local,
+        groups=groups,
     )

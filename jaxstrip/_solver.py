@@ -173,7 +173,7 @@ def newton_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
 
         def curvature_step(_):
             w, V = jnp.linalg.eigh(H)
-            v = V[:, 0] * 0.05 / jnp.maximum(jnp.max(jnp.abs(V[:, 0])), 1e-300)
+            v = V[:, 0] * 0.05 / jnp.maximum(jnp.linalg.norm(V[:, 0]), 1e-300)
             fp, fm = safe_phi(z + v), safe_phi(z - v)
             return jnp.where(fm < fp, -v, v)
 
@@ -221,12 +221,16 @@ class _KKT(NamedTuple):
     shifted: jax.Array
 
 
-def factorise(H):
-    """Cholesky factor of D^-1 H D^-1 + delta I, D = sqrt|diag H| (Jacobi scaling), with the
-    smallest delta in {0, 1e-10, 1e-9, ...} for which the factorisation exists.
+def factorise(H, groups):
+    """Cholesky factor of D^-1 H D^-1 + delta I (Jacobi scaling), with the smallest delta in
+    {0, 1e-10, 1e-9, ...} for which the factorisation exists.
 
+    D^2 averages |diag H| over each control point's 3-vector (``groups``), so the scaling, and
+    with it every decision of the solver, is invariant under rotations of the scene.
     Returns ((L, D), delta).  ``solve_factor`` applies the inverse."""
     dH = jnp.abs(jnp.diag(H))
+    n_groups = H.shape[0]
+    dH = (jax.ops.segment_sum(dH, groups, n_groups) / jax.ops.segment_sum(jnp.ones_like(dH), groups, n_groups))[groups]
     D = jnp.sqrt(jnp.maximum(dH, 1e-12 * jnp.max(dH)))
     Hs = H / D[:, None] / D[None, :]
     eye = jnp.eye(H.shape[0], dtype=H.dtype)
@@ -281,7 +285,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         gnorm = jnp.max(jnp.abs(g))
         cmax = jnp.max(jnp.abs(c))
         done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
-        factor, delta = factorise(H)
+        factor, delta = factorise(H, jnp.asarray(problem.groups))
         CM = C * m[:, None]
         dz, dnu = kkt_solve(factor, C, m, g, c)
         lam_new = lam + mu * c + dnu
@@ -291,7 +295,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
         def curvature_step(_):
             w, V = jnp.linalg.eigh(H)
-            v = V[:, 0] * 0.05 / jnp.maximum(jnp.max(jnp.abs(V[:, 0])), 1e-300)
+            v = V[:, 0] * 0.05 / jnp.maximum(jnp.linalg.norm(V[:, 0]), 1e-300)
             fp, fm = phi(z + v, lam), phi(z - v, lam)
             return jnp.where(fm < fp, -v, v)
 
@@ -452,7 +456,7 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
     )
     result = jnp.where(s.result == -1, int(RESULTS.constraints_not_met), s.result)
     H, C = problem.hessian_and_jacobian(s.z, data, s.lam, s.mu)
-    factor, _ = factorise(H)
+    factor, _ = factorise(H, jnp.asarray(problem.groups))
     return Stage(s.z, s.lam, s.mu, result, s.steps, H, factor, C)
 
 
@@ -525,8 +529,8 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
               - grad(st.z, interpolate_data(data0, data, s.h), st.lam, st.mu)) / eps
         dz = -solve_factor(st.factor, dg)
         step = h_try - s.h
-        # Cap the predicted displacement of the control points at 5% of the length.
-        cap = jnp.minimum(1.0, 0.05 / jnp.maximum(step * jnp.max(jnp.abs(dz)), 1e-300))
+        # Cap the predicted change of the unknowns (Euclidean norm: rotation invariant).
+        cap = jnp.minimum(1.0, 0.1 / jnp.maximum(step * jnp.linalg.norm(dz), 1e-300))
         pred_ok = s.started & jnp.all(jnp.isfinite(dz))
         z_pred = jnp.where(pred_ok, st.z + cap * step * dz, st.z)
         lam_pred = st.lam
