@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._basis import Basis, make_basis
+from ._basis import Basis, _design, make_basis
 from ._energy import N_LOCAL, local_values, point_quantities, point_quantities_batched
 from ._scene import Discretisation, Model
 
@@ -66,7 +66,9 @@ class Problem:
     interior_E: np.ndarray
     interior_d0: np.ndarray
     slot_basis: np.ndarray  # (Q, 7, 2, p+1) basis value of each (slot, order) local value
-    test_local: np.ndarray  # (Q, p+1) normalised test functions M_{e+a} / m_{e+a} at the points
+    test_values: np.ndarray  # (Q, n_test) constraint test functions M_i at the points
+    test_integral: np.ndarray  # (n_test,) m_i = int M_i du
+    test_local: np.ndarray  # (Q, q+1) normalised test functions M_{e+a} / m_{e+a} at the points
     groups: np.ndarray  # (n_free,) index of the 3-vector (or scalar) each free unknown belongs to
 
     @property
@@ -135,13 +137,13 @@ class Problem:
         Arc length itself is always measured along the curve, so the strip never stretches.
         """
         b = self.basis
-        W = jnp.asarray(b.values[0] * b.weight[:, None])  # (Q, n)
-        m = jnp.asarray(b.integral)
+        W = jnp.asarray(self.test_values * b.weight[:, None])  # (Q, n_test)
+        m = jnp.asarray(self.test_integral)
         g = jnp.stack([pq["dev"], pq["geo"], pq["length"] - 1.0], axis=1)  # (Q, 3)
         return ((W.T @ g) / m[:, None]).T.ravel()
 
     def constraint_weights(self):
-        m = self.basis.integral
+        m = self.test_integral
         return jnp.asarray(np.concatenate([m, m, m]))
 
     def constraints(self, z, data):
@@ -176,8 +178,9 @@ class Problem:
         pq = point_quantities_batched(v, wbar, kg0, wt)
         c = self.constraints_from_points(pq)
         mult = lam + mu * c
-        M = jnp.asarray(b.values[0])
-        lt = M @ mult.reshape(3, n).T  # (Q, 3) multipliers at the points
+        M = jnp.asarray(self.test_values)
+        nt = M.shape[1]
+        lt = M @ mult.reshape(3, nt).T  # (Q, 3) multipliers at the points
 
         def h(vq, l):
             q = point_quantities(vq, wbar, kg0, wt)
@@ -203,21 +206,22 @@ class Problem:
         He = jnp.einsum("qastp,qtpb->qasbt", T1, Nb).reshape(ne, ng, k, k).sum(axis=1)
         Gso = Gv[:, :, perm].reshape(-1, 3, 7, 2) * w[:, None, None, None]
         gl = jnp.einsum("qksoa,qsoa->qkas", Gso[..., None], Nb)  # (Q, 3, p+1, 7)
-        Mw = jnp.asarray(self.test_local)  # (Q, p+1): M_{e+a}(u_q) / m_{e+a}
-        Ce = jnp.einsum("qa,qkbs->qkabs", Mw, gl).reshape(ne, ng, 3, p1, k).sum(axis=1)
+        Mw = jnp.asarray(self.test_local)  # (Q, q+1): M_{e+a}(u_q) / m_{e+a}
+        q1 = Mw.shape[1]
+        Ce = jnp.einsum("qa,qkbs->qkabs", Mw, gl).reshape(ne, ng, 3, q1, k).sum(axis=1)
 
         def add_element(e, HC):
             Hx, C = HC
             Hx = jax.lax.dynamic_update_slice(
                 Hx, jax.lax.dynamic_slice(Hx, (7 * e, 7 * e), (k, k)) + He[e], (7 * e, 7 * e))
             for kk in range(3):
-                r0 = kk * n + e
+                r0 = kk * nt + e
                 C = jax.lax.dynamic_update_slice(
-                    C, jax.lax.dynamic_slice(C, (r0, 7 * e), (p1, k)) + Ce[e, kk], (r0, 7 * e))
+                    C, jax.lax.dynamic_slice(C, (r0, 7 * e), (q1, k)) + Ce[e, kk], (r0, 7 * e))
             return Hx, C
 
         Hx, C = jax.lax.fori_loop(
-            0, ne, add_element, (jnp.zeros((self.n_full, self.n_full)), jnp.zeros((3 * n, self.n_full))))
+            0, ne, add_element, (jnp.zeros((self.n_full, self.n_full)), jnp.zeros((3 * nt, self.n_full))))
         mw = self.constraint_weights()
         Hx = Hx + mu * (C.T * mw[None, :]) @ C
         return self.reduce_hessian(Hx, data), self.reduce_rows(C, data)
@@ -306,10 +310,18 @@ def make_problem(disc: Discretisation, model: Model) -> Problem:
     N = basis.local  # (3, Q, p+1)
     orders = [(1, 2)] * 3 + [(0, 1)] * 4
     slot_basis = np.stack([np.stack([N[o] for o in orders[sl]], axis=1) for sl in range(7)], axis=1)
-    test_local = N[0] / basis.integral[basis.element[:, None] + np.arange(p + 1)[None, :]]
+    # Constraint test functions: B-splines of degree q on the same spans.
+    q = p if disc.test_degree is None else disc.test_degree
+    n_test = basis.n_elem + q
+    tknots = np.concatenate([np.zeros(q), np.linspace(0.0, 1.0, basis.n_elem + 1), np.ones(q)])
+    test_values = _design(tknots, q, basis.u, 0)
+    test_integral = test_values.T @ basis.weight
+    cols = basis.element[:, None] + np.arange(q + 1)[None, :]
+    test_local = np.take_along_axis(test_values, cols, axis=1) / test_integral[cols]
     return Problem(
-        disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=3 * n,
+        disc=disc, model=model, basis=basis, n_free=n_free, n_constraints=3 * n_test,
         gather_idx=gather_idx, interior_gamma=interior_gamma, interior_E=interior_E,
-        interior_d0=interior_d0, slot_basis=slot_basis, test_local=test_local,
+        interior_d0=interior_d0, slot_basis=slot_basis, test_values=test_values,
+        test_integral=test_integral, test_local=test_local,
         groups=groups,
     )

@@ -220,9 +220,10 @@ class Discretisation:
     n_control: int = 20
     degree: int = 5
     n_gauss: int = 6
+    test_degree: int | None = None  # degree of the constraint test functions (None: degree)
 
     def __post_init__(self):
-        for name in ("n_control", "degree", "n_gauss"):
+        for name in ("n_control", "degree", "n_gauss") + (() if self.test_degree is None else ("test_degree",)):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
                 raise InvalidSceneError(f"discretisation {name} must be an integer, got {v!r}")

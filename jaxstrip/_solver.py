@@ -84,6 +84,7 @@ class SolverOptions:
     first_step: float = 0.25  # continuation step from the unstressed strip
     max_step: float = 0.5
     min_step: float = 1.0 / 256.0
+    max_correction: float = 0.1  # largest change of any unknown (units of L) from predictor to corrector
 
 
 
@@ -535,7 +536,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         z_pred = jnp.where(pred_ok, st.z + cap * step * dz, st.z)
         lam_pred = st.lam
         r = constrained_minimise(problem, opts, z_pred, lam_pred, st.mu, d, gtol, ctol, tols.mu_max)
-        ok = r.result == 0
+        # Accept a stage only if the corrector stayed near the prediction: a corrector that
+        # travels far has jumped to another branch of equilibria (or a fold); halve the step.
+        near = jnp.max(jnp.abs(r.z - z_pred)) <= opts.max_correction
+        ok = (r.result == 0) & (near | ~s.started)
         h = jnp.where(ok, h_try, s.h)
         dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)
         result = jnp.where(ok & final, 0, jnp.where(
