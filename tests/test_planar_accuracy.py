@@ -68,3 +68,13 @@ def test_lifted_end_tilted_down():
     ref = clamped_elastica(0.8, 0.1, angle, guess=(0.7, -4 * math.pi**2, 0.0), steps=20)
     assert ref.z.min() >= -1e-12
     _compare(sol, scene, ref.energy, ref.force, ref.moment)
+
+
+def test_branch_is_kept_under_refinement(planar_scene):
+    """A finer discretisation follows the same branch (the continuation rejects stages whose
+    corrector jumps away from the prediction); before that safeguard n = 32 reached 28.2 B/L."""
+    sol = js.solve(planar_scene, discretisation=js.Discretisation(32, 5, 6))
+    B = bending_stiffness(planar_scene)
+    assert abs(float(sol.energy) / B - 8.026425669178684) < 1e-8 * 8.03
+    s, x, d = sol.sample(101)
+    assert np.max(x[:, 2]) <= 1e-9
