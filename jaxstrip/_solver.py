@@ -302,6 +302,15 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
         dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
         lam_new = jnp.where(at_saddle, lam, lam_new)
+        # Dual safeguard: a multiplier step far larger than the multipliers themselves comes from a
+        # nearly rank-deficient constraint Jacobian (flat states) and would make the merit function
+        # unbounded; take the primal Newton step with the current multipliers instead.
+        nu0 = lam + mu * c
+        wild = jnp.max(jnp.abs(dnu)) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0)))
+        # (once the primal problem is solved, the first-order update lam + mu c still applies).
+        primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
+        lam_new = jnp.where(wild, jnp.where(primal_done, nu0, lam), lam_new)
+        dz = jnp.where(wild & ~at_saddle, -solve_factor(factor, g), dz)
         # grad Phi is affine in the multipliers: grad Phi(lam') = grad Phi(lam) + C^T M (lam' - lam).
         g_new = g + CM.T @ (lam_new - lam)
         slope = jnp.dot(g_new, dz)

@@ -24,11 +24,15 @@ def test_translation(planar_scene, planar_solution):
     assert np.max(np.abs(np.asarray(x1) - np.asarray(x0) - shift)) < 1e-8
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect (issue 2 note): rotated copies of the planar example fail to converge; the "
-    "planar solve relies on the exact decoupling of the out-of-plane unknowns"))
-def test_rigid_motion(planar_scene, planar_solution):
-    R = np.asarray(rotation_matrix(np.array([0.3, -1.1, 0.7])))
+@pytest.mark.parametrize("w", [
+    (0.3, -1.1, 0.7),
+    (0.3, 0.0, 0.0),
+    pytest.param((0.0, 0.0, 0.5), marks=pytest.mark.xfail(strict=True, reason=(
+        "known defect (docs/status.md): this rotated copy of the planar example still fails to "
+        "converge from the flat start"))),
+])
+def test_rigid_motion(planar_scene, planar_solution, w):
+    R = np.asarray(rotation_matrix(np.array(w)))
     shift = np.array([0.4, -2.0, 1.5])
     moved = js.solve(_moved(planar_scene, R, shift))
     E0, E1 = float(planar_solution.energy), float(moved.energy)
