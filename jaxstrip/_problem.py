@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._basis import Basis, _design, make_basis
-from ._energy import N_LOCAL, local_values, point_quantities, point_quantities_batched
+from ._energy import local_values, point_quantities, point_quantities_batched
 from ._scene import Discretisation, Model
 
 __all__ = ["SceneData", "Problem", "make_problem"]
@@ -172,7 +172,6 @@ class Problem:
         multipliers lam + mu c interpolated to the points and C = dc/dx (banded rows).
         """
         b = self.basis
-        n = self.n
         wbar, kg0, wt = data.wbar, data.kg0, self.model.width_term
         v = self.values(z, data)
         pq = point_quantities_batched(v, wbar, kg0, wt)

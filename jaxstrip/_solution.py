@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._basis import evaluate_basis, make_basis
-from ._energy import point_quantities_batched
+from ._energy import local_values, point_quantities_batched
 from ._geometry import normalise, safe_norm
 from ._problem import Problem, SceneData
 from ._scene import Scene
@@ -161,8 +161,7 @@ def _curve_eval(problem: Problem, control, u):
     B0 = evaluate_basis(problem.basis, u, 0)
     B1 = evaluate_basis(problem.basis, u, 1)
     B2 = evaluate_basis(problem.basis, u, 2)
-    v = jnp.concatenate([B1 @ G, B2 @ G, B0 @ E, B1 @ E, (B0 @ d0)[:, None], (B1 @ d0)[:, None]], 1)
-    return v, B0 @ G
+    return local_values((B0, B1, B2), G, E, d0), B0 @ G
 
 
 def _arc_length_table(problem: Problem, control):

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._basis import make_basis
-from ._energy import point_quantities_batched
+from ._energy import local_values, point_quantities_batched
 from ._geometry import rotation_matrix
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
@@ -52,8 +52,7 @@ def _diagnostics(problem: Problem, z, data, lam, mu, H):
     b = problem.basis
     fine = make_basis(b.n, b.degree, 16)
     G, E, d0 = problem.expand(z, data)
-    B0, B1, B2 = (jnp.asarray(a) for a in fine.values)
-    v = jnp.concatenate([B1 @ G, B2 @ G, B0 @ E, B1 @ E, (B0 @ d0)[:, None], (B1 @ d0)[:, None]], 1)
+    v = local_values(fine.values, G, E, d0)
     pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
     s = pq["speed"]
     # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.

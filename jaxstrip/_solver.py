@@ -513,7 +513,6 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     with the constrained minimiser.  Returns (final stage, inner iterations, stages).
     """
     grad = jax.grad(problem.objective)
-    m = problem.constraint_weights()
 
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
