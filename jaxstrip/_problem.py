@@ -71,6 +71,13 @@ class Problem:
     test_local: np.ndarray  # (Q, q+1) normalised test functions M_{e+a} / m_{e+a} at the points
     groups: np.ndarray  # (n_free,) index of the 3-vector (or scalar) each free unknown belongs to
 
+    formulation = "local"
+    # The start state (a fitted flat strip) meets the weak constraints only to discretisation
+    # accuracy and is a degenerate point of them: the h = 0 stage only evaluates the Hessian.
+    solve_start = False
+    merit_scale = 1.0  # penalty of the line search's merit function / the Hessian's mu
+    dual_safeguard = True  # reject multiplier steps far larger than the multipliers
+
     @property
     def n(self):
         return self.disc.n_control
@@ -101,8 +108,9 @@ class Problem:
         assert G.shape == (n, 3) and E.shape == (n, 3) and d0.shape == (n,)
         return G, E, d0
 
-    def compress(self, G, E, d0, data: SceneData):
-        """Free unknowns z of full control values (the clamped entries are dropped)."""
+    def compress(self, control, data: SceneData):
+        """Free unknowns z of full control values (G, E, d0) (the clamped entries are dropped)."""
+        G, E, d0 = control
         a0 = jnp.dot(G[1] - data.p0, data.t0)
         a1 = jnp.dot(data.p1 - G[-2], data.t1)
         parts = [G[2:-2].ravel(), jnp.stack([a0, a1]), E[1:-1].ravel()]
@@ -242,7 +250,20 @@ class Problem:
         HT = jnp.einsum("ijk,jk->ij", Hx[:, idx], coef)  # (N, n_free)
         return jnp.einsum("jki,jk->ji", HT[idx, :], coef)
 
+    # ------------------------------------------------------------------ shape measures
+    def shape_change(self, z, dz, data):
+        """Size of a change dz of the unknowns for the continuation's predictor cap (units L)."""
+        return jnp.linalg.norm(dz)
+
+    def shape_distance(self, za, zb, data):
+        """Distance of two states for the continuation's branch check: the largest change of a
+        control value (units L for the centre line)."""
+        return jnp.max(jnp.abs(za - zb))
+
     # ------------------------------------------------------------------ initial state
+    def initial_state(self, data: SceneData):
+        return self.stress_free(data)
+
     def stress_free(self, data: SceneData):
         """Control values of the flat, unstressed strip attached to the start clamp, and the end
         clamp pose (position, tangent, width direction) it has there.

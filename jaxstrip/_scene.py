@@ -199,16 +199,25 @@ class Model:
       as for a strip held across its whole width (an FFC in a connector, a ribbon in a vice);
       ``"free"`` leaves d0 free there (the natural boundary condition of the 1D Sadowsky and
       Wunderlich literature, a clamp that only holds the centre line's frame).
+    formulation: ``"darboux"`` (default) takes the normal curvature and the ruling angle as the
+      unknowns and integrates the Darboux frame, so every state is developable, isometric and
+      inextensible by construction and only the second clamp is a constraint (``_darboux.py``);
+      ``"local"`` takes the centre line and a width vector field as unknowns with the isometry
+      conditions as weak constraints (``_problem.py``; planar scenes only: its weak
+      developability constraint is not stable in 3D, see docs/status.md).
     """
 
     width_term: Literal["wunderlich", "sadowsky"] = "wunderlich"
     clamp_ruling: Literal["fixed", "free"] = "fixed"
+    formulation: Literal["darboux", "local"] = "darboux"
 
     def __post_init__(self):
         if self.width_term not in ("wunderlich", "sadowsky"):
             raise InvalidSceneError(f"width_term must be 'wunderlich' or 'sadowsky', got {self.width_term!r}")
         if self.clamp_ruling not in ("fixed", "free"):
             raise InvalidSceneError(f"clamp_ruling must be 'fixed' or 'free', got {self.clamp_ruling!r}")
+        if self.formulation not in ("darboux", "local"):
+            raise InvalidSceneError(f"formulation must be 'darboux' or 'local', got {self.formulation!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -201,10 +201,20 @@ def _uniform_parameters(problem: Problem, control, n):
     return u, target
 
 
+def _darboux_eval(sol: Solution, n: int):
+    problem = sol.meta.problem
+    data = scene_data(sol.scene)
+    s = jnp.linspace(0.0, 1.0, n)
+    return s, problem.evaluate(sol.control, data, s)
+
+
 @functools.partial(jax.jit, static_argnums=1)
 def _sample(sol: Solution, n: int):
     problem = sol.meta.problem
     L = sol.scene.strip.length
+    if problem.formulation == "darboux":
+        s, ev = _darboux_eval(sol, n)
+        return s * L, sol.scene.start.position + L * ev["position"], ev["director"]
     u, s = _uniform_parameters(problem, sol.control, n)
     v, x = _curve_eval(problem, sol.control, u)
     t = normalise(v[:, 0:3])
@@ -219,6 +229,11 @@ def _fields(sol: Solution, n: int):
     problem = sol.meta.problem
     L = sol.scene.strip.length
     data = scene_data(sol.scene)
+    B = sol.scene.strip.bending_stiffness
+    if problem.formulation == "darboux":
+        s, ev = _darboux_eval(sol, n)
+        return dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
+                    energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"])
     u, s = _uniform_parameters(problem, sol.control, n)
     v, _ = _curve_eval(problem, sol.control, u)
     pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)

@@ -12,6 +12,7 @@ import numpy as np
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import rotation_matrix
+from ._darboux import DarbouxProblem, make_darboux_problem
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
@@ -48,18 +49,64 @@ def _reactions(problem: Problem, z, data, lam, mu):
     return (f0, m0), (f1, m1)
 
 
-def _diagnostics(problem: Problem, z, data, lam, mu, H):
+def make_any_problem(disc: Discretisation, model: Model):
+    """The discrete problem of a model's formulation (cached per settings)."""
+    if model.formulation == "darboux":
+        return make_darboux_problem(disc, model)
+    return make_problem(disc, model)
+
+
+def _hessian_diagnostics(H):
+    # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.
+    D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
+    eig = jnp.linalg.eigvalsh(H / D[:, None] / D[None, :])
+    absmax = jnp.max(jnp.abs(eig))
+    absmin = jnp.min(jnp.abs(eig))
+    return dict(hessian_condition=absmax / absmin, hessian_min_eigenvalue=eig[0])
+
+
+def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H):
+    """Pointwise isometry residuals of the returned surface, measured on 16 points per span by
+    differentiating the sampled pose in s (they vanish by construction up to the integration
+    error), the second clamp's closure error, and the regularity margin."""
+    control = problem.expand(z)
+    s = jnp.linspace(0.0, 1.0, 16 * problem.basis.n_elem + 1)
+
+    def pose(si):
+        F, x = problem.poses_at(control, data, si[None])
+        return F[0], x[0]
+
+    F, x = jax.vmap(pose)(s)
+    dF, dx = jax.vmap(jax.jacfwd(pose))(s)
+    ev = problem.evaluate(control, data, s)
+    d0, d0p = ev["d0"], ev["d0_prime"]
+    t, e, dt, de = F[:, :, 0], F[:, :, 1], dF[:, :, 0], dF[:, :, 1]
+    speed = jnp.linalg.norm(dx, axis=1)
+    d = d0[:, None] * t + e
+    dd = d0p[:, None] * t + d0[:, None] * dt + de
+    dev = jnp.abs(jnp.einsum("mi,mi->m", t, jnp.cross(d, dd)))
+    kg = jnp.einsum("mi,mi->m", dt, e) / speed
+    c = problem.constraints(z, data)
+    return dict(
+        stretch=jnp.asarray(0.0),  # arc length is the integration variable: s(1) = 1 exactly
+        speed_deviation=jnp.max(jnp.abs(speed - 1.0)),
+        developability=jnp.max(dev),
+        geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
+        clamp_closure=jnp.max(jnp.abs(c)),
+        regularity_margin=1.0 - jnp.max(jnp.abs(ev["regularity"])),
+        **_hessian_diagnostics(H),
+    )
+
+
+def _diagnostics(problem, z, data, lam, mu, H):
+    if isinstance(problem, DarbouxProblem):
+        return _darboux_diagnostics(problem, z, data, lam, mu, H)
     b = problem.basis
     fine = make_basis(b.n, b.degree, 16)
     G, E, d0 = problem.expand(z, data)
     v = local_values(fine.values, G, E, d0)
     pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
     s = pq["speed"]
-    # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.
-    D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
-    eig = jnp.linalg.eigvalsh(H / D[:, None] / D[None, :])
-    absmax = jnp.max(jnp.abs(eig))
-    absmin = jnp.min(jnp.abs(eig))
     return dict(
         stretch=jnp.abs(jnp.dot(jnp.asarray(fine.weight), s) - 1.0),
         speed_deviation=jnp.max(jnp.abs(s - 1.0)),
@@ -67,8 +114,7 @@ def _diagnostics(problem: Problem, z, data, lam, mu, H):
         geodesic_curvature=jnp.max(jnp.abs(pq["geo"] / s)),
         regularity_margin=1.0 - jnp.max(jnp.abs(pq["x"])),
         width_gauge=jnp.max(pq["gauge"]),
-        hessian_condition=absmax / absmin,
-        hessian_min_eigenvalue=eig[0],
+        **_hessian_diagnostics(H),
     )
 
 
@@ -88,9 +134,9 @@ def _compiled(problem: Problem, opts: SolverOptions):
         scale_e = bending_stiffness / length
         reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
                               Reaction(f1 * scale_e / length, m1 * scale_e))
-        diag = dict(diag, iterations=steps, continuation_stages=stages,
-                    max_constraint_violation=jnp.maximum(diag["developability"], diag["geodesic_curvature"]))
-        diag["max_constraint_violation"] = jnp.maximum(diag["max_constraint_violation"], diag["stretch"])
+        keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
+        worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
+        diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst)
         return problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag
 
     return jax.jit(run)
@@ -129,12 +175,12 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise InvalidSceneError(f"unknown constraints {constraints!r}; choose one of {', '.join(CONSTRAINTS)}")
     model = model or Model()
     discretisation = discretisation or Discretisation()
-    problem = make_problem(discretisation, model)
+    problem = make_any_problem(discretisation, model)
     opts = SolverOptions(method=method, constraints=constraints)
     data = scene_data(scene)
     L = jnp.asarray(scene.strip.length, float)
     if init is None:
-        (G, E, d0), (p1, t1, e1) = problem.stress_free(data)
+        control, (p1, t1, e1) = problem.initial_state(data)
         data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
         lam0 = jnp.zeros(problem.n_constraints)
         first_step = opts.first_step
@@ -148,13 +194,18 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
             )
         shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
         ratio = jnp.asarray(init.scene.strip.length, float) / L
-        G0, E, d0 = init.control
-        G = shift[None] + ratio * G0
         old = scene_data(init.scene)
-        data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
+        if isinstance(problem, DarbouxProblem):
+            # Intrinsic unknowns: the old dimensionless shape, placed at the new start.
+            control = init.control
+            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + old.p1, old.t1, old.e1)
+        else:
+            G0, E, d0 = init.control
+            control = (shift[None] + ratio * G0, E, d0)
+            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
         lam0 = init.multipliers
         first_step = 1.0
-    z0 = problem.compress(G, E, d0, data0)
+    z0 = problem.compress(control, data0)
     tols = default_tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()

@@ -268,8 +268,13 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
     """
     m = problem.constraint_weights()
 
+    # The merit function may use a smaller penalty than the Hessian: mu C^T M C only convexifies
+    # the KKT matrix (it cancels from the step), while a stiff penalty in the merit function
+    # rejects good steps when the constraints are strongly nonlinear (the Maratos effect).
+    mu_merit = mu * problem.merit_scale
+
     def phi(z, lam):
-        v = problem.objective(z, data, lam, mu)
+        v = problem.objective(z, data, lam, mu_merit)
         return jnp.where(jnp.isfinite(v), v, jnp.inf)
 
     grad = jax.grad(problem.objective)
@@ -289,7 +294,9 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         factor, delta = factorise(H, jnp.asarray(problem.groups))
         CM = C * m[:, None]
         dz, dnu = kkt_solve(factor, C, m, g, c)
-        lam_new = lam + mu * c + dnu
+        # (H + mu C^T M C) dz + C^T M dnu = -grad Phi with C dz = -c is the Newton step on the
+        # KKT conditions with the new multipliers lam + dnu (the mu terms cancel).
+        lam_new = lam + dnu
 
         # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
         at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
@@ -307,12 +314,13 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         # unbounded; take the primal Newton step with the current multipliers instead.
         nu0 = lam + mu * c
         wild = jnp.max(jnp.abs(dnu)) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0)))
+        wild = wild & problem.dual_safeguard
         # (once the primal problem is solved, the first-order update lam + mu c still applies).
         primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
         lam_new = jnp.where(wild, jnp.where(primal_done, nu0, lam), lam_new)
         dz = jnp.where(wild & ~at_saddle, -solve_factor(factor, g), dz)
-        # grad Phi is affine in the multipliers: grad Phi(lam') = grad Phi(lam) + C^T M (lam' - lam).
-        g_new = g + CM.T @ (lam_new - lam)
+        # Gradient of the merit function at the new multipliers (grad Phi is affine in lam, mu).
+        g_new = g + CM.T @ (lam_new - lam + (mu_merit - mu) * c)
         slope = jnp.dot(g_new, dz)
         # Not a descent direction for the merit function: fall back to the primal Newton step.
         dz = jnp.where((slope < 0) | at_saddle, dz, -solve_factor(factor, g_new))
@@ -334,7 +342,18 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             a = 0.5 * a
             return a, phi(z + a * dz, lam_new), k + 1
 
-        a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), phi(z + dz, lam_new), jnp.asarray(0)))
+        # Second-order correction (Nocedal & Wright, sec. 18.3): when the full step is rejected
+        # because the constraints curve away from their linearisation (the Maratos effect: the
+        # end-clamp conditions are rotations), project z + dz back towards c = 0 with the same
+        # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz), and try that before backtracking.
+        f_full = phi(z + dz, lam_new)
+        c_full = problem.constraints(z + dz, data)
+        dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
+        f_soc = phi(z + dz + dz_soc, lam_new)
+        use_soc = (~accept(1.0, f_full)) & accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
+        dz = jnp.where(use_soc, dz + dz_soc, dz)
+        f_first = jnp.where(use_soc, f_soc, f_full)
+        a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), f_first, jnp.asarray(0)))
         ls_ok = accept(a, fa)
         tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
                (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
@@ -525,8 +544,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # Hessian for the first predictor).  For a curved band the fitted unstressed arc satisfies
         # the discrete constraints only to discretisation accuracy, and flat states are where the
         # linearised constraints are rank deficient, so insisting on convergence there is futile.
-        gtol = jnp.where(final, tols.gradient, jnp.where(s.started, tols.loose_gradient, jnp.inf))
-        ctol = jnp.where(final, tols.constraint, jnp.where(s.started, tols.loose_constraint, jnp.inf))
+        start_g = tols.loose_gradient if problem.solve_start else jnp.inf
+        start_c = tols.loose_constraint if problem.solve_start else jnp.inf
+        gtol = jnp.where(final, tols.gradient, jnp.where(s.started, tols.loose_gradient, start_g))
+        ctol = jnp.where(final, tols.constraint, jnp.where(s.started, tols.loose_constraint, start_c))
         st = s.stage
         # Euler predictor along the tangent of the equilibrium path of Phi at fixed multipliers,
         # dz/dh = -H^-1 d(grad Phi)/dh (forward difference in h).  The tangent of the full KKT
@@ -534,19 +555,27 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # Phi's Hessian is not, and its tangent leans towards the branch the clamps' rotation
         # selects, so the continuation picks the branch connected to the unstressed strip.
         eps = 1e-7
-        dg = (grad(st.z, interpolate_data(data0, data, s.h + eps), st.lam, st.mu)
-              - grad(st.z, interpolate_data(data0, data, s.h), st.lam, st.mu)) / eps
-        dz = -solve_factor(st.factor, dg)
+        d_eps = interpolate_data(data0, data, s.h + eps)
+        d_h = interpolate_data(data0, data, s.h)
+        dg = (grad(st.z, d_eps, st.lam, st.mu) - grad(st.z, d_h, st.lam, st.mu)) / eps
+        if problem.solve_start:
+            # Regular start (no bifurcation at the start state): the tangent of the full KKT
+            # system, which also moves the multipliers and keeps the constraints linearised.
+            dc = (problem.constraints(st.z, d_eps) - problem.constraints(st.z, d_h)) / eps
+            dz, dnu = kkt_solve(st.factor, st.jacobian, problem.constraint_weights(), dg, dc)
+        else:
+            dz, dnu = -solve_factor(st.factor, dg), jnp.zeros_like(st.lam)
         step = h_try - s.h
-        # Cap the predicted change of the unknowns (Euclidean norm: rotation invariant).
-        cap = jnp.minimum(1.0, 0.1 / jnp.maximum(step * jnp.linalg.norm(dz), 1e-300))
-        pred_ok = s.started & jnp.all(jnp.isfinite(dz))
+        # Cap the predicted change of the shape (rotation invariant).
+        size = step * problem.shape_change(st.z, dz, data)
+        cap = jnp.minimum(1.0, opts.max_correction / jnp.maximum(size, 1e-300))
+        pred_ok = s.started & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dnu))
         z_pred = jnp.where(pred_ok, st.z + cap * step * dz, st.z)
-        lam_pred = st.lam
+        lam_pred = jnp.where(pred_ok, st.lam + cap * step * dnu, st.lam)
         r = constrained_minimise(problem, opts, z_pred, lam_pred, st.mu, d, gtol, ctol, tols.mu_max)
         # Accept a stage only if the corrector stayed near the prediction: a corrector that
         # travels far has jumped to another branch of equilibria (or a fold); halve the step.
-        near = jnp.max(jnp.abs(r.z - z_pred)) <= opts.max_correction
+        near = problem.shape_distance(r.z, z_pred, d) <= opts.max_correction
         ok = (r.result == 0) & (near | ~s.started)
         h = jnp.where(ok, h_try, s.h)
         dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)

@@ -242,7 +242,7 @@ def test_planar_strip_agrees_with_default_formulation(ruling):
     """
     disc = Discretisation(n_control=12, degree=5, n_gauss=6)
     # clamp_ruling="free" keeps non-zero end values of d0 among the unknowns.
-    problem = make_problem(disc, Model(clamp_ruling="fixed" if ruling == "zero" else "free"))
+    problem = make_problem(disc, Model(clamp_ruling="fixed" if ruling == "zero" else "free", formulation="local"))
     b = problem.basis
     n = b.n
     ug = b.greville()
@@ -256,7 +256,7 @@ def test_planar_strip_agrees_with_default_formulation(ruling):
     data = SceneData(wbar=jnp.asarray(WBAR), kg0=jnp.asarray(0.0), p0=jnp.asarray(G[0]),
                      t0=jnp.asarray(t0), e0=jnp.asarray(y), p1=jnp.asarray(G[-1]),
                      t1=jnp.asarray(t1), e1=jnp.asarray(y))
-    z = problem.compress(jnp.asarray(G), jnp.asarray(E), jnp.asarray(d0), data)
+    z = problem.compress((jnp.asarray(G), jnp.asarray(E), jnp.asarray(d0)), data)
     Gx, Ex, d0x = problem.expand(z, data)
     np.testing.assert_allclose(Gx, G, atol=1e-15)  # the round trip reproduces the inputs
     np.testing.assert_allclose(d0x, d0, atol=0)

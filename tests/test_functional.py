@@ -23,11 +23,11 @@ def _planar_data():
 
 @pytest.fixture(scope="module")
 def setup():
-    problem = make_problem(js.Discretisation(12, 5, 6), js.Model())
+    problem = make_problem(js.Discretisation(12, 5, 6), js.Model(formulation="local"))
     data = _planar_data()
     (G, E, d0), _ = problem.stress_free(data)
     rng = np.random.default_rng(1)
-    z = problem.compress(G, E, d0, data) + 0.003 * rng.standard_normal(problem.n_free)
+    z = problem.compress((G, E, d0), data) + 0.003 * rng.standard_normal(problem.n_free)
     lam = jnp.asarray(rng.standard_normal(problem.n_constraints))
     return problem, data, z, lam, 30.0
 

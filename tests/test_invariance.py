@@ -27,9 +27,7 @@ def test_translation(planar_scene, planar_solution):
 @pytest.mark.parametrize("w", [
     (0.3, -1.1, 0.7),
     (0.3, 0.0, 0.0),
-    pytest.param((0.0, 0.0, 0.5), marks=pytest.mark.xfail(strict=True, reason=(
-        "known defect (docs/status.md): this rotated copy of the planar example still fails to "
-        "converge from the flat start"))),
+    (0.0, 0.0, 0.5),
 ])
 def test_rigid_motion(planar_scene, planar_solution, w):
     R = np.asarray(rotation_matrix(np.array(w)))

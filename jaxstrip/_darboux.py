@@ -1,0 +1,297 @@
+r"""The intrinsic (Darboux) formulation: developable and isometric by construction.
+
+Unknowns are two scalar B-spline fields of the arc length s in [0, 1] (lengths / L):
+
+    \kappa_n(s)   normal curvature of the centre line on the surface,
+    d_0(s)        the ruling angle (director d = d_0 t + e).
+
+The geodesic curvature is the reference one, \kappa_g = \kappa_g^\circ, and developability
+det[t, d, d'] = \tau_g + d_0 \kappa_n = 0 fixes the geodesic torsion \tau_g = -d_0 \kappa_n.  The
+Darboux frame F = [t, e, \eta] and the centre line then follow from the clamp at s = 0 by
+
+    F' = F [\omega]_\times,  \omega = (\tau_g, -\kappa_n, \kappa_g^\circ),    \gamma' = t,
+
+so every state of the unknowns is an inextensible, developable strip with the preserved geodesic
+curvature: the paper's constraints (5), (11) hold exactly (to the integration error, 1e-12 on
+default settings), and the strip is an isometric image of the flat one.  What is left are the
+six conditions of the second clamp,
+
+    c = ( F_1^T (\gamma(1) - p_1),   vee(skew(F_1^T F(1))) )  = 0,
+
+imposed as equality constraints with multipliers (the multipliers are the clamp's force and
+moment).  The energy density depends only on \kappa_n, d_0, d_0' at its quadrature point, so the
+energy Hessian is banded; the constraints couple all unknowns but there are only six of them.
+
+The frame ODE is integrated with a sixth-order Magnus method on SE(3) (``_lie.py``) over
+``substeps`` steps per knot span; the step transforms are composed with an associative scan
+(depth log N), so a solve has no sequential loop over the strip.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._basis import Basis, _design, evaluate_basis, make_basis
+from ._energy import wunderlich_V
+from ._lie import MAGNUS_NODES, compose, magnus6, se3_exp
+from ._scene import Discretisation, Model
+
+__all__ = ["DarbouxProblem", "make_darboux_problem"]
+
+# Faint regularisation  eps \int (d0'^2 + d0^2) ds  (units B / L).  Where the strip is flat
+# (kappa_n = 0) the ruling is undetermined (every d0 describes the same flat surface) and the
+# Hessian would be singular; this picks the smoothest, least oblique rulings there.  Elsewhere it
+# changes the energy by a relative amount of order 1e-9.
+RULING_REGULARISATION = 1e-8
+# Smallest bending angle (rad) of the pre-bent start state (see ``initial_state``).
+MIN_PREBEND = 0.5
+
+
+def _frame(t, e):
+    return jnp.stack([t, e, jnp.cross(t, e)], axis=1)
+
+
+def _vee_skew(R):
+    return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DarbouxProblem:
+    """Static description of the discrete intrinsic problem (hashable by identity)."""
+
+    disc: Discretisation
+    model: Model
+    basis: Basis
+    substeps: int
+    n_free: int
+    n_constraints: int
+    groups: np.ndarray
+    interior_d0: np.ndarray
+    step_basis: np.ndarray  # (N, 3, n): basis values at the Magnus nodes of every step
+    check_basis: np.ndarray  # (2, M, n): values and derivatives on the regularity check grid
+
+    formulation = "darboux"
+    # The start state is a regular equilibrium (or close to one): solve it properly at h = 0.
+    solve_start = True
+    # Merit penalty 1e4 * 1e-3 = 10: the six end conditions are strongly nonlinear (rotations),
+    # and a stiff penalty in the merit function rejects good SQP steps (the Maratos effect).
+    merit_scale = 1e-3
+    # Six end conditions with a full-rank Jacobian (the start state is pre-bent): the KKT step's
+    # multiplier update is trustworthy.
+    dual_safeguard = False
+
+    @property
+    def n(self):
+        return self.disc.n_control
+
+    @property
+    def n_steps(self):
+        return self.step_basis.shape[0]
+
+    # ------------------------------------------------------------------ unknowns
+    def expand(self, z, data=None):
+        """Full control values (kappa_n (n,), d0 (n,)) from the free unknowns."""
+        n = self.n
+        k = z[:n]
+        a = z[n:]
+        if self.model.clamp_ruling == "fixed":
+            a = jnp.concatenate([jnp.zeros(1, z.dtype), a, jnp.zeros(1, z.dtype)])
+        return k, a
+
+    def compress(self, control, data=None):
+        k, a = control
+        if self.model.clamp_ruling == "fixed":
+            a = a[1:-1]
+        return jnp.concatenate([k, a])
+
+    # ------------------------------------------------------------------ frame integration
+    def _twists(self, B, k, a, kg0):
+        """Twists (..., 6) at points with basis rows B (..., n)."""
+        kn = B @ k
+        d0 = B @ a
+        w = jnp.stack([-d0 * kn, -kn, jnp.broadcast_to(kg0, kn.shape)], axis=-1)
+        v = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], dtype=w.dtype), w.shape)
+        return jnp.concatenate([w, v], axis=-1)
+
+    def step_transforms(self, control, data):
+        """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
+        k, a = control
+        xi = self._twists(jnp.asarray(self.step_basis), k, a, data.kg0)  # (N, 3, 6)
+        h = 1.0 / self.n_steps
+        return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
+
+    def node_poses(self, control, data):
+        """Frames (N + 1, 3, 3) and positions (N + 1, 3) at s_j = j / N."""
+        R, p = self.step_transforms(control, data)
+        Rc, pc = jax.lax.associative_scan(compose, (R, p))
+        F0 = _frame(data.t0, data.e0)
+        F = jnp.concatenate([F0[None], F0 @ Rc])
+        x = jnp.concatenate([data.p0[None], data.p0 + pc @ F0.T])
+        return F, x
+
+    def end_pose(self, control, data):
+        """Frame and position at s = 1 (a tree reduction of the step transforms)."""
+        R, p = self.step_transforms(control, data)
+        while R.shape[0] > 1:  # static shapes: pairwise products, log2(N) levels
+            if R.shape[0] % 2:
+                R = jnp.concatenate([R, jnp.eye(3, dtype=R.dtype)[None]])
+                p = jnp.concatenate([p, jnp.zeros((1, 3), p.dtype)])
+            R, p = compose((R[0::2], p[0::2]), (R[1::2], p[1::2]))
+        F0 = _frame(data.t0, data.e0)
+        return F0 @ R[0], data.p0 + F0 @ p[0]
+
+    def poses_at(self, control, data, s):
+        """Frames (m, 3, 3) and positions (m, 3) at arc lengths s (m,) in [0, 1]: the pose at the
+        integration node below s, then one partial Magnus step."""
+        k, a = control
+        N = self.n_steps
+        F, x = self.node_poses(control, data)
+        j = jnp.clip(jnp.floor(s * N).astype(int), 0, N - 1)
+        s0 = j / N
+        hs = s - s0
+        nodes = s0[:, None] + hs[:, None] * jnp.asarray(MAGNUS_NODES)[None, :]
+        B = evaluate_basis(self.basis, nodes, 0)  # (m, 3, n)
+        xi = self._twists(B, k, a, data.kg0)
+        R, p = se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], hs[:, None]))
+        Fj = F[j]
+        return Fj @ R, x[j] + jnp.einsum("mij,mj->mi", Fj, p)
+
+    # ------------------------------------------------------------------ functional
+    def constraints(self, z, data):
+        """The second clamp's six conditions (dimensionless), in the clamp's own axes."""
+        F1, x1 = self.end_pose(self.expand(z), data)
+        Fc = _frame(data.t1, data.e1)
+        return jnp.concatenate([Fc.T @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+
+    def constraint_weights(self):
+        return jnp.ones(self.n_constraints)
+
+    def densities(self, control, data, B0, B1):
+        """Energy density and regularity variable x = w (d0' - kg (1 + d0^2)) at basis rows."""
+        k, a = control
+        kn, d0, d0p = B0 @ k, B0 @ a, B1 @ a
+        x = data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
+        V = wunderlich_V(x) if self.model.width_term == "wunderlich" else 1.0
+        f = 0.5 * kn * kn * (1.0 + d0 * d0) ** 2 * V
+        return f, x, kn, d0, d0p
+
+    def energy(self, z, data):
+        b = self.basis
+        f, *_ = self.densities(self.expand(z), data, jnp.asarray(b.values[0]), jnp.asarray(b.values[1]))
+        return jnp.dot(jnp.asarray(b.weight), f)
+
+    def regularisation(self, z):
+        b = self.basis
+        _, a = self.expand(z)
+        d0, d0p = jnp.asarray(b.values[0]) @ a, jnp.asarray(b.values[1]) @ a
+        return RULING_REGULARISATION * jnp.dot(jnp.asarray(b.weight), d0p * d0p + d0 * d0)
+
+    def regular(self, z, data):
+        """Whether |x| < 1 on a grid of 16 points per span (not only at the Gauss points, so that
+        the line search never steps across an edge of regression between them)."""
+        _, a = self.expand(z)
+        d0, d0p = jnp.asarray(self.check_basis[0]) @ a, jnp.asarray(self.check_basis[1]) @ a
+        x = data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
+        return jnp.max(jnp.abs(x)) < 1.0
+
+    def objective(self, z, data, lam, mu):
+        """Augmented Lagrangian  Phi = Xi + regularisation + lam . c + mu/2 |c|^2  (+inf where the
+        strip has an edge of regression)."""
+        c = self.constraints(z, data)
+        phi = self.energy(z, data) + self.regularisation(z) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
+        return jnp.where(self.regular(z, data), phi, jnp.inf)
+
+    def lagrangian(self, z, data, lam):
+        return self.energy(z, data) + self.regularisation(z) + jnp.dot(lam, self.constraints(z, data))
+
+    def hessian_and_jacobian(self, z, data, lam, mu):
+        """Hessian of the Lagrangian at the multipliers lam, plus the convex part mu C^T C of the
+        penalty (dense: the constraints couple every unknown), and the constraint Jacobian C.
+
+        This is not the full Hessian of ``objective``: that one carries the curvature of the
+        constraints weighted by lam + mu c, and far from the constraint manifold (c = 1e-2 at
+        mu = 1e4) that term swamps the physics and makes the matrix indefinite.  With this matrix
+        the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*."""
+        H = jax.hessian(self.lagrangian)(z, data, lam)
+        C = jax.jacfwd(self.constraints)(z, data)
+        return H + mu * (C.T @ C), C
+
+    def hessian(self, z, data, lam, mu):
+        return self.hessian_and_jacobian(z, data, lam, mu)[0]
+
+    # ------------------------------------------------------------------ shape measures
+    def _nodes(self, z, data):
+        return self.node_poses(self.expand(z), data)[1]
+
+    def shape_change(self, z, dz, data):
+        """Largest first-order displacement (units L) of the centre line's integration nodes
+        along a change dz of the unknowns: a bending of the whole strip moves its end by
+        about the curvature change, and this measures it in length, like the branch check."""
+        _, dx = jax.jvp(lambda zz: self._nodes(zz, data), (z,), (dz,))
+        return jnp.max(jnp.linalg.norm(dx, axis=1))
+
+    def shape_distance(self, za, zb, data):
+        """Largest distance (units L) between the centre lines of two states."""
+        return jnp.max(jnp.linalg.norm(self._nodes(za, data) - self._nodes(zb, data), axis=1))
+
+    # ------------------------------------------------------------------ start state
+    def initial_state(self, data):
+        """Pre-bent start state of the continuation and the end clamp pose it has.
+
+        The flat strip is a degenerate start: there the linearised end conditions have rank 2
+        (a flat strip can only bend about its width axis to first order), so every out-of-plane
+        move is a bifurcation.  We start instead from the uniformly bent strip kappa_n = phi,
+        d0 = 0, an exact equilibrium under a pure end moment for kg0 = 0 (a circular arc; a cone
+        for a curved band), with phi the bending component of the requested end rotation
+        (rotation about the start clamp's width axis), at least ``MIN_PREBEND`` in magnitude.
+        For a planar scene this is the arc whose end tangent already has the requested tilt, and
+        the continuation then moves only the end position.
+        """
+        F0 = _frame(data.t0, data.e0)
+        F1 = _frame(data.t1, data.e1)
+        from ._geometry import rotation_log
+
+        w = rotation_log(F0.T @ F1)
+        # Flat strip's own end rotation (the in-plane turn kg0 of a curved band) is not bending.
+        phi = -w[1]
+        phi = jnp.where(jnp.abs(phi) < MIN_PREBEND, jnp.where(phi < 0, -MIN_PREBEND, MIN_PREBEND), phi)
+        k = jnp.full(self.n, 1.0) * phi
+        a = jnp.zeros(self.n)
+        control = (k, a)
+        F1s, x1s = self.end_pose(control, data)
+        return control, (x1s, F1s[:, 0], F1s[:, 1])
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, control, data, s):
+        """Everything along the strip at arc lengths s (m,) in [0, 1]: positions, frames, the
+        director, curvature fields, energy density (per unit length, B / L^2) and regularity x."""
+        F, x = self.poses_at(control, data, s)
+        B0 = evaluate_basis(self.basis, s, 0)
+        B1 = evaluate_basis(self.basis, s, 1)
+        f, xr, kn, d0, d0p = self.densities(control, data, B0, B1)
+        t, e = F[:, :, 0], F[:, :, 1]
+        director = d0[:, None] * t + e
+        return dict(position=x, frame=F, director=director, kappa_n=kn, kappa_g=jnp.full_like(kn, data.kg0),
+                    tau_g=-d0 * kn, d0=d0, d0_prime=d0p, energy_density=f, regularity=xr)
+
+
+@functools.lru_cache(maxsize=32)
+def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4) -> DarbouxProblem:
+    n, p = disc.n_control, disc.degree
+    basis = make_basis(n, p, disc.n_gauss)
+    n_steps = basis.n_elem * substeps
+    nodes = (np.arange(n_steps)[:, None] + MAGNUS_NODES[None, :]) / n_steps
+    step_basis = _design(basis.knots, p, nodes.ravel(), 0).reshape(n_steps, 3, n)
+    interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
+    n_free = n + len(interior_d0)
+    grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
+    check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
+    return DarbouxProblem(check_basis=check_basis, 
+        disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=6,
+        groups=np.arange(n_free), interior_d0=interior_d0, step_basis=step_basis,
+    )
