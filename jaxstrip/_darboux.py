@@ -241,27 +241,52 @@ class DarbouxProblem:
 
     # ------------------------------------------------------------------ start state
     def initial_state(self, data):
-        """Pre-bent start state of the continuation and the end clamp pose it has.
+        """Start state of the continuation and the end clamp pose it has.
 
-        The flat strip is a degenerate start: there the linearised end conditions have rank 2
-        (a flat strip can only bend about its width axis to first order), so every out-of-plane
-        move is a bifurcation.  We start instead from the uniformly bent strip kappa_n = phi,
-        d0 = 0, an exact equilibrium under a pure end moment for kg0 = 0 (a circular arc; a cone
-        for a curved band), with phi the bending component of the requested end rotation
-        (rotation about the start clamp's width axis), at least ``MIN_PREBEND`` in magnitude.
-        For a planar scene this is the arc whose end tangent already has the requested tilt, and
-        the continuation then moves only the end position.
+        The flat strip is a degenerate start: there the linearised end conditions have rank 2 (a
+        flat strip can only bend about its width axis to first order), so every out-of-plane move
+        is a bifurcation, and from a strip bent in one plane the in-plane moves (across the width,
+        or a turn about the normal) are nearly singular: the path from there runs into flat, twisted
+        ends.  We start instead from the uniform state kappa_n = c, d0 = eta (constant Darboux
+        vector: a helix, or a circular arc for eta = 0) whose end pose is closest to the requested
+        one.  For kg0 = 0 and free rulings every uniform state is an exact equilibrium (constant
+        force along the helix axis, constant moment), so the continuation starts on the
+        equilibrium set and travels only the remaining mismatch.
+
+        The fit: a grid over c in [-4 pi, 4 pi] (|c| >= MIN_PREBEND, away from the flat state) and
+        eta in [-0.9, 0.9] (inside |d0| < 1, where the energy density is convex), minimising
+        |log(R_target^T R)|^2 + |p - p_target|^2 (lengths / L, angles in rad) with the closed-form
+        SE(3) exponential.  Planar scenes give eta = 0 by symmetry and an arc bending towards the
+        requested tilt.
         """
-        F0 = _frame(data.t0, data.e0)
-        F1 = _frame(data.t1, data.e1)
         from ._geometry import rotation_log
 
-        w = rotation_log(F0.T @ F1)
-        # Flat strip's own end rotation (the in-plane turn kg0 of a curved band) is not bending.
-        phi = -w[1]
-        phi = jnp.where(jnp.abs(phi) < MIN_PREBEND, jnp.where(phi < 0, -MIN_PREBEND, MIN_PREBEND), phi)
-        k = jnp.full(self.n, 1.0) * phi
-        a = jnp.zeros(self.n)
+        F0 = _frame(data.t0, data.e0)
+        F1 = _frame(data.t1, data.e1)
+        Rt = F0.T @ F1
+        pt = F0.T @ (data.p1 - data.p0)
+        cs = np.linspace(-4.0 * np.pi, 4.0 * np.pi, 161)
+        cs = cs[np.abs(cs) >= MIN_PREBEND]
+        etas = np.linspace(-0.9, 0.9, 37)
+        C, Et = np.meshgrid(cs, etas, indexing="ij")
+        c, eta = jnp.asarray(C.ravel()), jnp.asarray(Et.ravel())
+        w = jnp.stack([-eta * c, -c, jnp.broadcast_to(data.kg0, c.shape)], axis=-1)
+        xi = jnp.concatenate([w, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), w.shape)], axis=-1)
+        R, p = se3_exp(xi)
+        rot = rotation_log(jnp.einsum("ji,mjk->mik", Rt, R))
+        # Prefer the least bent and least twisted state among equally good fits (ties on the
+        # grid, e.g. the two arcs of a planar scene), so the choice is deterministic.
+        cost = jnp.sum(rot**2, axis=1) + jnp.sum((p - pt) ** 2, axis=1) + 1e-9 * (c**2 + eta**2)
+        best = jnp.argmin(cost)
+        k = jnp.full(self.n, 1.0) * c[best]
+        a = jnp.full(self.n, 1.0) * eta[best]
+        if self.model.clamp_ruling == "fixed":
+            # d0 = 0 at the clamps: taper eta to zero over the end spans, no steeper than half
+            # the regularity limit (|w d0'| <= 1/2).
+            g = jnp.asarray(self.basis.greville())
+            ramp = jnp.minimum(1.0, jnp.minimum(g, 1.0 - g) / 0.1)
+            limit = 0.5 / (data.wbar * 10.0 + 1e-300)
+            a = jnp.clip(eta[best], -limit, limit) * ramp
         control = (k, a)
         F1s, x1s = self.end_pose(control, data)
         return control, (x1s, F1s[:, 0], F1s[:, 1])

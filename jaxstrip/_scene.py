@@ -195,10 +195,14 @@ class Model:
 
     width_term: ``"wunderlich"`` uses V(x) = artanh(x)/x with x = w (d0' - kg (1 + d0^2)) (the
       exact integral across the width); ``"sadowsky"`` sets V = 1, the narrow-strip limit.
-    clamp_ruling: ``"fixed"`` (default) makes the clamped end edge a ruling, d0 = 0 at both clamps,
-      as for a strip held across its whole width (an FFC in a connector, a ribbon in a vice);
-      ``"free"`` leaves d0 free there (the natural boundary condition of the 1D Sadowsky and
-      Wunderlich literature, a clamp that only holds the centre line's frame).
+    clamp_ruling: ``"free"`` (default) leaves the ruling angle d0 free at the clamps (the natural
+      boundary condition of the 1D Sadowsky and Wunderlich theory: the clamp holds the centre
+      line's position and frame).  ``"fixed"`` pins d0 = 0 there, so that the clamped end edge is
+      a ruling, as for a strip held across its whole width.  With d0 pinned, a twisted strip's
+      equilibrium has a conical corner singularity at each clamp (the rulings fan out until they
+      meet at the strip's edge, |w d0'| -> 1) that smooth splines do not resolve; 3D solves with
+      ``"fixed"`` then fail or converge slowly (docs/status.md).  Planar states have d0 = 0, so
+      both give the same planar equilibria.
     formulation: ``"darboux"`` (default) takes the normal curvature and the ruling angle as the
       unknowns and integrates the Darboux frame, so every state is developable, isometric and
       inextensible by construction and only the second clamp is a constraint (``_darboux.py``);
@@ -208,7 +212,7 @@ class Model:
     """
 
     width_term: Literal["wunderlich", "sadowsky"] = "wunderlich"
-    clamp_ruling: Literal["fixed", "free"] = "fixed"
+    clamp_ruling: Literal["fixed", "free"] = "free"
     formulation: Literal["darboux", "local"] = "darboux"
 
     def __post_init__(self):

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ._scene import Clamp, Scene, Strip
 
 __all__ = ["planar", "spatial", "curved", "EXAMPLES"]
@@ -40,14 +42,41 @@ def spatial(length=1.0, width=0.1) -> Scene:
     return Scene(strip, start, end)
 
 
-def curved(radius=4.0, width=1.0, lift=1.5, pull=1.0) -> Scene:
+def _uniform_end_pose(kappa_n, kappa_g, length):
+    """End pose (position, tangent, width) of a strip of constant normal curvature kappa_n and
+    geodesic curvature kappa_g (1 / length units) with d0 = 0, started at the origin with tangent
+    +x and width +y: the closed-form exponential of the constant Darboux vector (-0, -kappa_n,
+    kappa_g) with unit body velocity along the tangent."""
+    w = np.array([0.0, -kappa_n, kappa_g]) * length
+    th = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    R = np.eye(3) + np.sin(th) / th * K + (1.0 - np.cos(th)) / th**2 * K @ K
+    V = np.eye(3) + (1.0 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+    return length * V[:, 0], R[:, 0], R[:, 1]
+
+
+def curved(radius=4.0, width=1.0, bend=0.6, twist=0.2) -> Scene:
     """Example 3 (paper Fig. 5): a quarter annulus with centre-line radius 4 (length 2 pi,
-    reference geodesic curvature 1/4) whose end is lifted by ``lift`` (+z) and pulled back by
-    ``pull`` against its unstressed tangent (+y at the end)."""
+    reference geodesic curvature 1/4).  The end clamp, at (4, 4, 0) with tangent +y when flat, is
+    put where the band bent uniformly out of its plane (normal curvature ``bend`` / L) carries
+    it, which drags the end upward by 1.48 and back by (0.29, 0.12) against its tangent and
+    pitches it up by 21 degrees; then the clamp's width direction is twisted by ``twist`` rad
+    about its tangent.  The equilibrium is not uniform: the twist spreads along the band.
+
+    Why not a lift with the end tangent kept horizontal, as a literal reading of the paper
+    suggests: the band must then have an inflection point (its normal curvature changes sign
+    between two horizontal ends) at which it twists, where the inextensible model has no regular
+    solution (the ruling angle d0 = -tau_g / kappa_n is unbounded and the band reaches its edge of
+    regression).  And a curved band is nearly rigid in its own plane, so end positions away from
+    those of bent states (here: the uniformly bent one) drive it into such states; see
+    docs/status.md."""
     L = 0.5 * math.pi * radius
     strip = Strip(L, width, 4.0e-3, E_PET, NU_PET, reference_curvature=1.0 / radius)
     start = Clamp([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    end = Clamp([radius, radius - pull, lift], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0])
+    p, t, e = _uniform_end_pose(bend / L, 1.0 / radius, L)
+    n = np.cross(t, e)
+    e = math.cos(twist) * e + math.sin(twist) * n
+    end = Clamp(p.tolist(), t.tolist(), e.tolist())
     return Scene(strip, start, end)
 
 

@@ -1,0 +1,164 @@
+"""The Darboux formulation: the frame integrator, exact 3D equilibria, and the isometry of the
+returned surfaces of the paper's examples 2 and 3."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.interpolate import BSpline
+
+import jaxstrip as js
+from jaxstrip import examples
+from jaxstrip._darboux import make_darboux_problem
+from jaxstrip._solution import scene_data
+
+
+def _hat(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _uniform_pose(w, s):
+    """Closed-form pose after arc length s of the constant body twist (w, e1): R = exp(s w^),
+    x = s V(s w) e1 (independent of the solver's Magnus integrator)."""
+    th = np.linalg.norm(w) * s
+    K = _hat(w * s)
+    R = np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+    V = np.eye(3) + (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+    return R, s * V[:, 0]
+
+
+def test_magnus_integrator_order_six():
+    """End pose of a non-uniform field against SciPy's DOP853 at rtol 1e-13: the error falls by
+    2^6 per halving of the step."""
+    scene = examples.planar()
+    data = scene_data(scene)
+    data = data.__class__(data.wbar, jnp.asarray(0.3), data.p0, data.t0, data.e0, data.p1, data.t1, data.e1)
+    disc = js.Discretisation()
+    n = disc.n_control
+    s = np.linspace(0.0, 1.0, n)
+    k = 3.0 * np.sin(4.0 * s) + 1.0
+    a = 0.5 * np.cos(3.0 * s)
+    P = make_darboux_problem(disc, js.Model(), 1)
+    kn = BSpline(P.basis.knots, k, disc.degree)
+    d0 = BSpline(P.basis.knots, a, disc.degree)
+
+    def rhs(t, y):
+        F = y[:9].reshape(3, 3)
+        w = np.array([-d0(t) * kn(t), -kn(t), 0.3])
+        return np.concatenate([(F @ _hat(w)).ravel(), F[:, 0]])
+
+    ref = solve_ivp(rhs, (0.0, 1.0), np.concatenate([np.eye(3).ravel(), np.zeros(3)]),
+                    method="DOP853", rtol=1e-13, atol=1e-14)
+    F_ref, x_ref = ref.y[:9, -1].reshape(3, 3), ref.y[9:, -1]
+    errs = []
+    for sub in (1, 2, 4):
+        P = make_darboux_problem(disc, js.Model(), sub)
+        F, x = P.end_pose((jnp.asarray(k), jnp.asarray(a)), data)
+        errs.append(max(np.abs(np.asarray(F) - F_ref).max(), np.abs(np.asarray(x) - x_ref).max()))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 5.5), (errs, orders)
+    assert errs[-1] < 1e-9  # the default (4 steps per span)
+
+
+def _helix_scene(kn, eta, kg=0.0):
+    strip = js.Strip(1.0, 0.1, 1e-4, 4e9, 0.38, reference_curvature=kg)
+    w = np.array([-eta * kn, -kn, kg])
+    R, x = _uniform_pose(w, 1.0)
+    start = js.Clamp([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    return js.Scene(strip, start, js.Clamp(x, R[:, 0], R[:, 1])), w
+
+
+@pytest.mark.parametrize("kn, eta, kg, width_term", [
+    (2.0, 0.5, 0.0, "wunderlich"),   # a helix on its rectifying developable
+    (4.0, -0.8, 0.0, "wunderlich"),  # close to a full turn
+    (1.0, 0.3, 1.5, "sadowsky"),     # a curved band: a conical helix
+])
+def test_uniform_states_are_exact_3d_equilibria(kn, eta, kg, width_term):
+    """A state of constant Darboux vector is an equilibrium under a constant end wrench (for
+    kg0 = 0, or any kg0 in the Sadowsky limit, with free rulings).  Its energy is
+    (1/2) kn^2 (1 + eta^2)^2 B/L and its shape is the closed-form helix."""
+    scene, w = _helix_scene(kn, eta, kg)
+    sol = js.solve(scene, model=js.Model(width_term=width_term))
+    B = float(scene.strip.bending_stiffness)
+    exact = 0.5 * kn**2 * (1 + eta**2) ** 2
+    assert abs(float(sol.energy) / B - exact) <= 1e-10 * exact
+    s, x, d = sol.sample(41)
+    for si, xi, di in zip(np.asarray(s), np.asarray(x), np.asarray(d)):
+        if si == 0:
+            continue
+        R, xr = _uniform_pose(w, si)
+        assert np.allclose(xi, xr, atol=1e-9)
+        assert np.allclose(di, eta * R[:, 0] + R[:, 1], atol=1e-8)
+    # The end force is parallel to the helix axis, which is w in the (fixed) body axes at s = 0.
+    F = np.asarray(sol.reactions.end.force)
+    axis = w / np.linalg.norm(w)
+    if np.linalg.norm(F) > 1e-8 * B:
+        assert np.linalg.norm(np.cross(F / np.linalg.norm(F), axis)) < 1e-7
+
+
+@pytest.fixture(scope="module", params=["spatial", "curved"])
+def example_solution(request):
+    scene = examples.EXAMPLES[request.param]()
+    return request.param, scene, js.solve(scene)
+
+
+def test_3d_examples_meet_the_constraints(example_solution):
+    name, scene, sol = example_solution
+    st = sol.stats
+    assert st["max_constraint_violation"] < 1e-6, (name, st)
+    assert st["clamp_closure"] < 1e-9
+    assert st["regularity_margin"] > 0.05
+    assert st["hessian_min_eigenvalue"] > 0  # a strict local minimum of the augmented Lagrangian
+    # the end of the sampled strip is the end clamp
+    s, x, d = sol.sample(101)
+    assert np.allclose(np.asarray(x)[-1], np.asarray(scene.end.position), atol=1e-9 * float(scene.strip.length))
+    # reactions balance: forces opposite, moments about the origin opposite
+    r = sol.reactions
+    f0, f1 = np.asarray(r.start.force), np.asarray(r.end.force)
+    m0 = np.asarray(r.start.moment) + np.cross(np.asarray(scene.start.position), f0)
+    m1 = np.asarray(r.end.moment) + np.cross(np.asarray(scene.end.position), f1)
+    scale_f = np.linalg.norm(f1) + 1e-300
+    assert np.linalg.norm(f0 + f1) < 1e-8 * scale_f
+    assert np.linalg.norm(m0 + m1) < 1e-8 * (np.linalg.norm(m1) + scale_f * float(scene.strip.length))
+
+
+def test_3d_examples_are_isometric_to_the_flat_strip(example_solution):
+    """Mesh the returned surface at (s_i, v_j) and the flat strip (centre line of curvature kg0,
+    the same ruling field d0(s)) at the same parameters: every edge and diagonal has the same
+    length to 1e-5 relative (the chords differ from the geodesic lengths only at O(h^2))."""
+    name, scene, sol = example_solution
+    n_len, n_w = 2001, 5
+    s, v, X = sol.surface(n_len, n_w)
+    s, v, X = np.asarray(s), np.asarray(v), np.asarray(X)
+    d0 = np.asarray(sol.fields(n_len)["d0"])
+    k = float(scene.strip.reference_curvature)
+    if abs(k) > 0:
+        gf = np.stack([np.sin(k * s) / k, (1 - np.cos(k * s)) / k, 0 * s], 1)
+    else:
+        gf = np.stack([s, 0 * s, 0 * s], 1)
+    tf = np.stack([np.cos(k * s), np.sin(k * s), 0 * s], 1)
+    ef = np.stack([-np.sin(k * s), np.cos(k * s), 0 * s], 1)
+    df = d0[:, None] * tf + ef
+    Y = gf[:, None, :] + v[None, :, None] * df[:, None, :]
+
+    def edges(Z):
+        return [np.linalg.norm(Z[1:, :] - Z[:-1, :], axis=-1), np.linalg.norm(Z[:, 1:] - Z[:, :-1], axis=-1),
+                np.linalg.norm(Z[1:, 1:] - Z[:-1, :-1], axis=-1), np.linalg.norm(Z[1:, :-1] - Z[:-1, 1:], axis=-1)]
+
+    worst = max(np.max(np.abs(a - b) / b) for a, b in zip(edges(X), edges(Y)))
+    assert worst < 1e-5, (name, worst)
+
+
+def test_3d_energy_converges_under_refinement():
+    """Example 2's energy at n = 16, 24 against n = 32: the error falls at least 4-fold
+    (docs/convergence.md has the full table and the observed order)."""
+    scene = examples.spatial()
+    E = {n: float(js.solve(scene, discretisation=js.Discretisation(n)).energy) for n in (16, 24, 32)}
+    e16 = abs(E[16] - E[32]) / E[32]
+    e24 = abs(E[24] - E[32]) / E[32]
+    assert e24 < e16 / 4, E
+    assert e24 < 1e-4, E
