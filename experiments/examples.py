@@ -40,7 +40,8 @@ def main(argv=None):
         row = dict(name=name, converged=sol.converged, reason=sol.reason, wall=wall,
                    energy=float(np.asarray(sol.energy)), unit=B / L, iterations=int(st["iterations"]),
                    dev=float(st["developability"]), geo=float(st["geodesic_curvature"]),
-                   stretch=float(st["stretch"]), margin=float(st["regularity_margin"]),
+                   stretch=float(st["speed_deviation"]), closure=float(st.get("clamp_closure", 0.0)),
+                   margin=float(st["regularity_margin"]),
                    cond=float(st["hessian_condition"]))
         if sol.converged:
             js.plot_solution(sol, os.path.join(figdir, f"example_{name}.png"))
@@ -55,19 +56,21 @@ def main(argv=None):
         "",
         "Produced by `python experiments/examples.py` (the README's main job).  Energies in units",
         "of B/L (B = D b).  Violations are the largest pointwise values on a 16-point-per-span grid,",
-        "dimensionless: developability L|det[t,d,d']|, geodesic L|kg - kg0|, stretch |s(1)/L - 1|.",
+        "dimensionless, measured on the returned surface: developability L|det[t,d,d']|, geodesic",
+        "L|kg - kg0|, stretch ||gamma'|| - 1|, and the closure of the second clamp (position / L and",
+        "rotation in rad).  Dimensions and end poses: `jaxstrip/examples.py`.",
         "",
-        "| example | converged | E / (B/L) | exact | iterations | wall (s, incl. compile) | developability | geodesic | stretch | regularity margin | Hessian condition |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| example | converged | E / (B/L) | exact | iterations | wall (s, incl. compile) | developability | geodesic | stretch | clamp closure | regularity margin | Hessian condition |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         e = f"{r['energy'] / r['unit']:.10g}" if r["converged"] else "—"
         exact = f"{r['reference']:.10g}" if "reference" in r else "—"
         if r["converged"]:
             lines.append(f"| {r['name']} | yes | {e} | {exact} | {r['iterations']} | {r['wall']:.2f} | "
-                         f"{r['dev']:.1e} | {r['geo']:.1e} | {r['stretch']:.1e} | {r['margin']:.3f} | {r['cond']:.1e} |")
+                         f"{r['dev']:.1e} | {r['geo']:.1e} | {r['stretch']:.1e} | {r['closure']:.1e} | {r['margin']:.3f} | {r['cond']:.1e} |")
         else:
-            lines.append(f"| {r['name']} | **no**: {r['reason']} | — | {exact} | {r['iterations']} | {r['wall']:.2f} | — | — | — | — | — |")
+            lines.append(f"| {r['name']} | **no**: {r['reason']} | — | {exact} | {r['iterations']} | {r['wall']:.2f} | — | — | — | — | — | — |")
     with open(os.path.join(args.out, "results.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     return 0 if all(r["converged"] for r in rows) else 1

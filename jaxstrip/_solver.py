@@ -85,6 +85,7 @@ class SolverOptions:
     max_step: float = 0.5
     min_step: float = 1.0 / 256.0
     max_correction: float = 0.1  # largest change of any unknown (units of L) from predictor to corrector
+    predictor: bool = True  # tangent predictor between continuation stages
 
 
 
@@ -568,8 +569,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         step = h_try - s.h
         # Cap the predicted change of the shape (rotation invariant).
         size = step * problem.shape_change(st.z, dz, data)
-        cap = jnp.minimum(1.0, opts.max_correction / jnp.maximum(size, 1e-300))
-        pred_ok = s.started & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dnu))
+        # (The cap is looser than the branch check below: a capped predictor that falls short
+        # would make the corrector travel further than the check allows.)
+        cap = jnp.minimum(1.0, 4.0 * opts.max_correction / jnp.maximum(size, 1e-300))
+        pred_ok = s.started & jnp.all(jnp.isfinite(dz)) & jnp.all(jnp.isfinite(dnu)) & opts.predictor
         z_pred = jnp.where(pred_ok, st.z + cap * step * dz, st.z)
         lam_pred = jnp.where(pred_ok, st.lam + cap * step * dnu, st.lam)
         r = constrained_minimise(problem, opts, z_pred, lam_pred, st.mu, d, gtol, ctol, tols.mu_max)
