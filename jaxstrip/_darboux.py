@@ -277,6 +277,12 @@ class DarbouxProblem:
         # Prefer the least bent and least twisted state among equally good fits (ties on the
         # grid, e.g. the two arcs of a planar scene), so the choice is deterministic.
         cost = jnp.sum(rot**2, axis=1) + jnp.sum((p - pt) ** 2, axis=1) + 1e-9 * (c**2 + eta**2)
+        # A planar scene (end in the start clamp's bending plane, turned only about the width
+        # axis) starts from a planar arc, so that it stays planar: a helix may fit better (e.g. a
+        # pure end shortening) but leads to a 3D branch.
+        w_t = rotation_log(Rt)
+        planar = (jnp.abs(pt[1]) + jnp.abs(w_t[0]) + jnp.abs(w_t[2]) < 1e-12) & (jnp.abs(data.kg0) == 0)
+        cost = jnp.where(planar & (eta != 0), jnp.inf, cost)
         best = jnp.argmin(cost)
         k = jnp.full(self.n, 1.0) * c[best]
         a = jnp.full(self.n, 1.0) * eta[best]

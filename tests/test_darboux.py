@@ -162,3 +162,30 @@ def test_3d_energy_converges_under_refinement():
     e24 = abs(E[24] - E[32]) / E[32]
     assert e24 < e16 / 4, E
     assert e24 < 1e-4, E
+
+
+def test_darboux_derivatives_match_finite_differences():
+    """Gradient, Hessian (of the Lagrangian, as the solver uses it) and constraint Jacobian of
+    the Darboux functional against central differences at a generic 3D state."""
+    import jax
+
+    scene = examples.curved()
+    data = scene_data(scene)
+    P = make_darboux_problem(js.Discretisation(12), js.Model())
+    rng = np.random.default_rng(3)
+    z = jnp.asarray(np.concatenate([0.6 + 0.2 * rng.standard_normal(P.n), 0.2 * rng.standard_normal(P.n_free - P.n)]))
+    lam = jnp.asarray(rng.standard_normal(6))
+    L = lambda zz: P.lagrangian(zz, data, lam)  # noqa: E731
+    g = np.asarray(jax.grad(L)(z))
+    H = np.asarray(P.hessian_and_jacobian(z, data, lam, 0.0)[0])
+    C = np.asarray(P.hessian_and_jacobian(z, data, lam, 0.0)[1])
+    eps = 1e-5
+    for j in range(0, P.n_free, 3):
+        e = np.zeros(P.n_free)
+        e[j] = eps
+        fd_g = (float(L(z + e)) - float(L(z - e))) / (2 * eps)
+        assert abs(fd_g - g[j]) < 1e-6 * max(1.0, abs(g[j]))
+        fd_H = (np.asarray(jax.grad(L)(z + e)) - np.asarray(jax.grad(L)(z - e))) / (2 * eps)
+        assert np.max(np.abs(fd_H - H[:, j])) < 1e-5 * max(1.0, np.max(np.abs(H[:, j])))
+        fd_C = (np.asarray(P.constraints(z + e, data)) - np.asarray(P.constraints(z - e, data))) / (2 * eps)
+        assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))

@@ -84,16 +84,21 @@ def test_failed_solve_is_reported_and_not_presented(planar_scene):
 
 
 def test_compressed_straight_strip_is_never_an_equilibrium():
-    """Pure end shortening of the straight strip is an exact bifurcation.  Whatever the solver
-    does, it never reports the compressed straight state: a converged result has no stretch and
-    has buckled out of the line."""
+    """Pure end shortening of the straight strip is an exact bifurcation.  The default
+    continuation never reports the compressed straight state (the strip cannot stretch) and
+    reaches the first, symmetric clamped buckling mode: the elastica of the shooting reference."""
+    import math
+
+    from jaxstrip.reference import clamped_elastica
+
     strip = examples.planar().strip
     scene = js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]), js.Clamp([0.8, 0, 0], [1, 0, 0], [0, 1, 0]))
-    sol = js.solve(scene, throw=False)
-    if sol.converged:
-        assert float(sol.stats["stretch"]) < 1e-9
-        s, x, d = sol.sample(101)
-        assert np.max(np.abs(x[:, 2])) > 0.1
-    else:
-        assert sol.reason != "converged"
-        assert float(np.asarray(sol.energy)) < 1e6 or not np.isfinite(float(np.asarray(sol.energy)))
+    sol = js.solve(scene)
+    B = float(strip.bending_stiffness)
+    ref = clamped_elastica(0.8, 0.0, 0.0, guess=(-0.5, -4 * math.pi**2, 0.0), steps=20)
+    assert abs(float(sol.energy) / B - ref.energy) < 1e-8 * ref.energy
+    F = np.asarray(sol.reactions.end.force)[[0, 2]] / B
+    assert np.max(np.abs(F - ref.force)) < 1e-6 * np.linalg.norm(ref.force)
+    s, x, d = sol.sample(101)
+    assert np.max(np.abs(np.asarray(x)[:, 2])) > 0.1  # buckled out of the line
+    assert np.max(np.abs(np.asarray(x)[:, 1])) < 1e-12  # and stayed planar
