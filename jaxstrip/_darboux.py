@@ -218,7 +218,7 @@ class DarbouxProblem:
         mu = 1e4) that term swamps the physics and makes the matrix indefinite.  With this matrix
         the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*."""
         H = jax.hessian(self.lagrangian)(z, data, lam)
-        C = jax.jacfwd(self.constraints)(z, data)
+        C = jax.jacrev(self.constraints)(z, data)  # 6 rows: reverse mode
         return H + mu * (C.T @ C), C
 
     def hessian(self, z, data, lam, mu):
