@@ -189,3 +189,21 @@ def test_darboux_derivatives_match_finite_differences():
         assert np.max(np.abs(fd_H - H[:, j])) < 1e-5 * max(1.0, np.max(np.abs(H[:, j])))
         fd_C = (np.asarray(P.constraints(z + e, data)) - np.asarray(P.constraints(z - e, data))) / (2 * eps)
         assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))
+
+
+def test_fixed_clamp_rulings():
+    """clamp_ruling="fixed" (d0 = 0 at the clamps): the planar example is unchanged (planar
+    states have d0 = 0), and on a helix, pinning the rulings can only stiffen the strip: its
+    energy is at least the free one (3.125 B/L), and close to it (a boundary layer at each end)."""
+    fixed = js.Model(clamp_ruling="fixed")
+    scene = examples.planar()
+    B = float(scene.strip.bending_stiffness)
+    free_sol = js.solve(scene)
+    fixed_sol = js.solve(scene, model=fixed)
+    assert abs(float(fixed_sol.energy) - float(free_sol.energy)) < 1e-10 * float(free_sol.energy)
+    helix, _ = _helix_scene(2.0, 0.5)
+    sol = js.solve(helix, model=fixed)
+    E = float(sol.energy) / B
+    assert 3.125 < E < 3.125 * 1.1, E
+    f = sol.fields(11)
+    assert abs(float(f["d0"][0])) < 1e-12 and abs(float(f["d0"][-1])) < 1e-12
