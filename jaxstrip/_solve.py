@@ -72,12 +72,9 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H):
     control = problem.expand(z)
     s = jnp.linspace(0.0, 1.0, 16 * problem.basis.n_elem + 1)
 
-    def pose(si):
-        F, x = problem.poses_at(control, data, si[None])
-        return F[0], x[0]
-
-    F, x = jax.vmap(pose)(s)
-    dF, dx = jax.vmap(jax.jacfwd(pose))(s)
+    # Each pose depends only on its own s, so one forward-mode pass with unit tangents gives all
+    # the s-derivatives (the integration nodes are computed once, not once per point).
+    (F, x), (dF, dx) = jax.jvp(lambda ss: problem.poses_at(control, data, ss), (s,), (jnp.ones_like(s),))
     ev = problem.evaluate(control, data, s)
     d0, d0p = ev["d0"], ev["d0_prime"]
     t, e, dt, de = F[:, :, 0], F[:, :, 1], dF[:, :, 0], dF[:, :, 1]
