@@ -38,6 +38,7 @@ import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
+from ._geometry import frame_matrix, rotation_log
 from ._lie import MAGNUS_NODES, compose, magnus6, se3_exp
 from ._scene import Discretisation, Model
 
@@ -50,10 +51,6 @@ __all__ = ["DarbouxProblem", "make_darboux_problem"]
 RULING_REGULARISATION = 1e-8
 # Smallest bending angle (rad) of the pre-bent start state (see ``initial_state``).
 MIN_PREBEND = 0.5
-
-
-def _frame(t, e):
-    return jnp.stack([t, e, jnp.cross(t, e)], axis=1)
 
 
 def _vee_skew(R):
@@ -129,7 +126,7 @@ class DarbouxProblem:
         """Frames (N + 1, 3, 3) and positions (N + 1, 3) at s_j = j / N."""
         R, p = self.step_transforms(control, data)
         Rc, pc = jax.lax.associative_scan(compose, (R, p))
-        F0 = _frame(data.t0, data.e0)
+        F0 = frame_matrix(data.t0, data.e0)
         F = jnp.concatenate([F0[None], F0 @ Rc])
         x = jnp.concatenate([data.p0[None], data.p0 + pc @ F0.T])
         return F, x
@@ -142,7 +139,7 @@ class DarbouxProblem:
                 R = jnp.concatenate([R, jnp.eye(3, dtype=R.dtype)[None]])
                 p = jnp.concatenate([p, jnp.zeros((1, 3), p.dtype)])
             R, p = compose((R[0::2], p[0::2]), (R[1::2], p[1::2]))
-        F0 = _frame(data.t0, data.e0)
+        F0 = frame_matrix(data.t0, data.e0)
         return F0 @ R[0], data.p0 + F0 @ p[0]
 
     def poses_at(self, control, data, s):
@@ -165,7 +162,7 @@ class DarbouxProblem:
     def constraints(self, z, data):
         """The second clamp's six conditions (dimensionless), in the clamp's own axes."""
         F1, x1 = self.end_pose(self.expand(z), data)
-        Fc = _frame(data.t1, data.e1)
+        Fc = frame_matrix(data.t1, data.e1)
         return jnp.concatenate([Fc.T @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
 
     def constraint_weights(self):
@@ -259,10 +256,8 @@ class DarbouxProblem:
         SE(3) exponential.  Planar scenes give eta = 0 by symmetry and an arc bending towards the
         requested tilt.
         """
-        from ._geometry import rotation_log
-
-        F0 = _frame(data.t0, data.e0)
-        F1 = _frame(data.t1, data.e1)
+        F0 = frame_matrix(data.t0, data.e0)
+        F1 = frame_matrix(data.t1, data.e1)
         Rt = F0.T @ F1
         pt = F0.T @ (data.p1 - data.p0)
         cs = np.linspace(-4.0 * np.pi, 4.0 * np.pi, 161)

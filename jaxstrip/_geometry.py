@@ -11,6 +11,7 @@ __all__ = [
     "rotation_log",
     "minimal_rotation",
     "clamp_frame",
+    "frame_matrix",
 ]
 
 
@@ -86,3 +87,8 @@ def clamp_frame(tangent, width_direction):
     e = width_direction - jnp.dot(width_direction, t) * t
     e = normalise(e)
     return t, e, jnp.cross(t, e)
+
+
+def frame_matrix(t, e):
+    """The rotation [t, e, t x e] whose columns are a clamp's (or the Darboux) frame axes."""
+    return jnp.stack([t, e, jnp.cross(t, e)], axis=1)

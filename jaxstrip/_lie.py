@@ -18,7 +18,7 @@ import numpy as np
 
 from ._geometry import _hat
 
-__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "compose_batch"]
+__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose"]
 
 # Gauss–Legendre nodes of the sixth-order Magnus step on [0, 1].
 MAGNUS_NODES = np.array([0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0])
@@ -78,5 +78,3 @@ def compose(A, B):
     Rb, pb = B
     return Ra @ Rb, pa + jnp.einsum("...ij,...j->...i", Ra, pb)
 
-
-compose_batch = compose

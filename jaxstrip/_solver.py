@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ._geometry import rotation_log, rotation_matrix
+from ._geometry import frame_matrix, rotation_log, rotation_matrix
 from ._problem import Problem, SceneData
 
 __all__ = ["RESULTS", "MESSAGES", "SolverOptions", "Tolerances", "default_tolerances", "run_solver"]
@@ -494,16 +494,12 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
 # continuation in the clamp poses
 
 
-def _frame(t, e):
-    return jnp.stack([t, e, jnp.cross(t, e)], axis=1)
-
-
 def interpolate_data(a: SceneData, b: SceneData, h):
     """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
     R(h) = exp(h log(R_b R_a^T)) R_a."""
 
     def pose(pa, ta, ea, pb, tb, eb):
-        Ra, Rb = _frame(ta, ea), _frame(tb, eb)
+        Ra, Rb = frame_matrix(ta, ea), frame_matrix(tb, eb)
         w = rotation_log(Rb @ Ra.T)
         R = rotation_matrix(h * w) @ Ra
         return (1 - h) * pa + h * pb, R[:, 0], R[:, 1]
