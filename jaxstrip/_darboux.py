@@ -53,6 +53,11 @@ RULING_REGULARISATION = 1e-8
 MIN_PREBEND = 0.5
 
 
+def _regularity_variable(data, d0, d0p):
+    """x = w (d0' - kg (1 + d0^2)); the strip has no edge of regression where |x| < 1."""
+    return data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
+
+
 def _vee_skew(R):
     return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
 
@@ -68,7 +73,6 @@ class DarbouxProblem:
     n_free: int
     n_constraints: int
     groups: np.ndarray
-    interior_d0: np.ndarray
     step_basis: np.ndarray  # (N, 3, n): basis values at the Magnus nodes of every step
     check_basis: np.ndarray  # (2, M, n): values and derivatives on the regularity check grid
 
@@ -172,7 +176,7 @@ class DarbouxProblem:
         """Energy density and regularity variable x = w (d0' - kg (1 + d0^2)) at basis rows."""
         k, a = control
         kn, d0, d0p = B0 @ k, B0 @ a, B1 @ a
-        x = data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
+        x = _regularity_variable(data, d0, d0p)
         V = wunderlich_V(x) if self.model.width_term == "wunderlich" else 1.0
         f = 0.5 * kn * kn * (1.0 + d0 * d0) ** 2 * V
         return f, x, kn, d0, d0p
@@ -193,7 +197,7 @@ class DarbouxProblem:
         the line search never steps across an edge of regression between them)."""
         _, a = self.expand(z)
         d0, d0p = jnp.asarray(self.check_basis[0]) @ a, jnp.asarray(self.check_basis[1]) @ a
-        x = data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
+        x = _regularity_variable(data, d0, d0p)
         return jnp.max(jnp.abs(x)) < 1.0
 
     def objective(self, z, data, lam, mu):
@@ -319,5 +323,5 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4) 
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
     return DarbouxProblem(check_basis=check_basis, 
         disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=6,
-        groups=np.arange(n_free), interior_d0=interior_d0, step_basis=step_basis,
+        groups=np.arange(n_free), step_basis=step_basis,
     )
