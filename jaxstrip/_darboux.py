@@ -46,9 +46,12 @@ __all__ = ["DarbouxProblem", "make_darboux_problem"]
 
 # Faint regularisation  eps \int (d0'^2 + d0^2) ds  (units B / L).  Where the strip is flat
 # (kappa_n = 0) the ruling is undetermined (every d0 describes the same flat surface) and the
-# Hessian would be singular; this picks the smoothest, least oblique rulings there.  Elsewhere it
-# changes the energy by a relative amount of order 1e-9.
-RULING_REGULARISATION = 1e-8
+# Hessian would be singular; this picks the smoothest, least oblique rulings there.  It is part
+# of the functional that is minimised and reported (``energy``), so that the reactions are exact
+# derivatives of the reported energy; it changes the energy by a relative amount of order 1e-11
+# (the examples) and the Hessian's smallest eigenvalue on a flat part to about eps (condition
+# 1e10, inside what the implicit derivatives resolve).
+RULING_REGULARISATION = 1e-10
 # Smallest bending angle (rad) of the pre-bent start state (see ``initial_state``).
 MIN_PREBEND = 0.5
 
@@ -181,10 +184,15 @@ class DarbouxProblem:
         f = 0.5 * kn * kn * (1.0 + d0 * d0) ** 2 * V
         return f, x, kn, d0, d0p
 
-    def energy(self, z, data):
+    def bending_energy(self, z, data):
+        """The Wunderlich (or Sadowsky) bending energy alone, units B / L."""
         b = self.basis
         f, *_ = self.densities(self.expand(z), data, jnp.asarray(b.values[0]), jnp.asarray(b.values[1]))
         return jnp.dot(jnp.asarray(b.weight), f)
+
+    def energy(self, z, data):
+        """The minimised functional: bending energy plus the faint ruling regularisation."""
+        return self.bending_energy(z, data) + self.regularisation(z)
 
     def regularisation(self, z):
         b = self.basis
@@ -204,11 +212,11 @@ class DarbouxProblem:
         """Augmented Lagrangian  Phi = Xi + regularisation + lam . c + mu/2 |c|^2  (+inf where the
         strip has an edge of regression)."""
         c = self.constraints(z, data)
-        phi = self.energy(z, data) + self.regularisation(z) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
+        phi = self.energy(z, data) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
         return jnp.where(self.regular(z, data), phi, jnp.inf)
 
     def lagrangian(self, z, data, lam):
-        return self.energy(z, data) + self.regularisation(z) + jnp.dot(lam, self.constraints(z, data))
+        return self.energy(z, data) + jnp.dot(lam, self.constraints(z, data))
 
     def hessian_and_jacobian(self, z, data, lam, mu):
         """Hessian of the Lagrangian at the multipliers lam, plus the convex part mu C^T C of the

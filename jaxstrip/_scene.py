@@ -14,7 +14,10 @@ import dataclasses
 from typing import Literal
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+
+from ._geometry import rotation_matrix
 
 __all__ = ["Strip", "Clamp", "Scene", "Model", "Discretisation", "InvalidSceneError"]
 
@@ -168,6 +171,22 @@ class Clamp:
                 f"clamp tangent and width_direction are not orthogonal (cos angle = {c:.3g}); "
                 "the width direction must be perpendicular to the tangent"
             )
+
+    def moved(self, translation=None, rotation=None) -> "Clamp":
+        """This clamp translated by ``translation`` (length units) and rotated about its own point
+        by the rotation vector ``rotation`` (rad, world axes: the axis times the angle).
+
+        Both may be traced arrays: design loops differentiate through this (the rotation is the
+        exponential map, smooth at zero)."""
+        p = jnp.asarray(self.position, float)
+        t = jnp.asarray(self.tangent, float)
+        e = jnp.asarray(self.width_direction, float)
+        if translation is not None:
+            p = p + jnp.asarray(translation, float)
+        if rotation is not None:
+            R = rotation_matrix(jnp.asarray(rotation, float))
+            t, e = R @ t, R @ e
+        return Clamp(p, t, e)
 
 
 @_pytree_dataclass

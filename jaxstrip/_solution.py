@@ -106,6 +106,20 @@ class Solution:
                    n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged, reason=self.reason)
         return out
 
+    def __len__(self):
+        if np.ndim(self.result) == 0:
+            raise TypeError("a single Solution has no length; batched Solutions (sweep, vmap) do")
+        return int(np.shape(self.result)[0])
+
+    def __getitem__(self, i):
+        """Member i of a batched Solution (from ``sweep`` or ``jax.vmap``) as an ordinary one."""
+        if np.ndim(self.result) == 0:
+            raise TypeError("only a batched Solution (from sweep or jax.vmap) can be indexed")
+        n = len(self)
+        if not isinstance(i, (int, np.integer)) or not -n <= i < n:
+            raise IndexError(f"member index {i!r} out of range for a batch of {n}")
+        return jax.tree_util.tree_map(lambda x: x[i], self)
+
     # ------------------------------------------------------------------ sampling
     def sample(self, n: int = 101, *, allow_unconverged: bool = False):
         """(s, position, director) at n uniform arc lengths s in [0, L] (world units).
@@ -126,9 +140,11 @@ class Solution:
         return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
 
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
-        """Dimensionless curvature fields at n uniform arc lengths: dict with s (world units),
-        kappa_n, kappa_g, tau_g (times L), d0, the regularity variable, and the bending energy
-        density per unit length (units of energy / length)."""
+        """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
+        (times L, dimensionless), d0, the regularity variable x; the bending energy density per
+        unit length (energy / length); the largest principal curvature across the width,
+        ``max_curvature`` (1 / length), and the bending stress there, ``bending_stress``
+        (E h kappa / (2 (1 - nu^2)), units of E)."""
         self._check(allow_unconverged)
         return _fields(self, n)
 
@@ -232,15 +248,31 @@ def _fields(sol: Solution, n: int):
     B = sol.scene.strip.bending_stiffness
     if problem.formulation == "darboux":
         s, ev = _darboux_eval(sol, n)
-        return dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
-                    energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"])
+        out = dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
+                   energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"])
+        return dict(out, **_stress(sol.scene.strip, out))
     u, s = _uniform_parameters(problem, sol.control, n)
     v, _ = _curve_eval(problem, sol.control, u)
     pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
     B = sol.scene.strip.bending_stiffness
     # energy per unit u -> per unit arc length: divide by the speed; B / L^2 per unit length.
-    return dict(s=s * L, kappa_n=pq["kn"], kappa_g=pq["kg"], tau_g=pq["tg"], d0=v[:, 12],
-                energy_density=pq["energy"] / pq["speed"] * B / L**2, regularity=pq["x"])
+    out = dict(s=s * L, kappa_n=pq["kn"], kappa_g=pq["kg"], tau_g=pq["tg"], d0=v[:, 12],
+               energy_density=pq["energy"] / pq["speed"] * B / L**2, regularity=pq["x"])
+    return dict(out, **_stress(sol.scene.strip, out))
+
+
+def _stress(strip, f):
+    """Largest principal curvature across the width and the bending stress there.
+
+    On the developable surface phi(s, v) = gamma + v d the one non-zero principal curvature is
+    kappa_n (1 + d0^2) / (1 - v (d0' - kg (1 + d0^2))), largest at the edge where the rulings
+    converge: kappa_max = |kappa_n| (1 + d0^2) / (1 - |x|) with the regularity variable x.  The
+    surface stress of a plate in cylindrical bending is sigma = E h kappa / (2 (1 - nu^2)).
+    """
+    L = strip.length
+    kmax = jnp.abs(f["kappa_n"]) * (1.0 + f["d0"] ** 2) / (1.0 - jnp.abs(f["regularity"])) / L
+    sigma = strip.youngs_modulus * strip.thickness / (2.0 * (1.0 - strip.poisson_ratio**2)) * kmax
+    return dict(max_curvature=kmax, bending_stress=sigma)
 
 
 def scene_data(scene: Scene) -> SceneData:

@@ -16,7 +16,8 @@ from ._darboux import DarbouxProblem, make_darboux_problem
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
-from ._solver import RESULTS, SolverOptions, default_tolerances, run_solver
+from ._implicit import constrained_spectrum, equilibrium, is_singular
+from ._solver import RESULTS, SolverOptions, default_tolerances
 
 __all__ = ["solve"]
 
@@ -56,16 +57,22 @@ def make_any_problem(disc: Discretisation, model: Model):
     return make_problem(disc, model)
 
 
-def _hessian_diagnostics(H):
+def _hessian_diagnostics(H, C):
     # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.
     D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
     eig = jnp.linalg.eigvalsh(H / D[:, None] / D[None, :])
     absmax = jnp.max(jnp.abs(eig))
     absmin = jnp.min(jnp.abs(eig))
-    return dict(hessian_condition=absmax / absmin, hessian_min_eigenvalue=eig[0])
+    # Second variation on the constraint manifold: stability, and whether the equilibrium is a
+    # regular point of the scene -> equilibrium map (so that implicit derivatives exist).
+    red, c_cond = constrained_spectrum(H, C)
+    singular = is_singular(red, c_cond)  # then stability is not decided by the second variation
+    return dict(hessian_condition=absmax / absmin, hessian_min_eigenvalue=eig[0],
+                stability_eigenvalue=red[0], reduced_condition=jnp.max(jnp.abs(red)) / jnp.min(jnp.abs(red)),
+                clamp_jacobian_condition=c_cond, stable=(red[0] > 0) & ~singular, singular=singular)
 
 
-def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H):
+def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
     """Pointwise isometry residuals of the returned surface, measured on 16 points per span by
     differentiating the sampled pose in s (they vanish by construction up to the integration
     error), the second clamp's closure error, and the regularity margin."""
@@ -91,13 +98,13 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H):
         geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
         clamp_closure=jnp.max(jnp.abs(c)),
         regularity_margin=1.0 - jnp.max(jnp.abs(ev["regularity"])),
-        **_hessian_diagnostics(H),
+        **_hessian_diagnostics(H, C),
     )
 
 
-def _diagnostics(problem, z, data, lam, mu, H):
+def _diagnostics(problem, z, data, lam, mu, H, C):
     if isinstance(problem, DarbouxProblem):
-        return _darboux_diagnostics(problem, z, data, lam, mu, H)
+        return _darboux_diagnostics(problem, z, data, lam, mu, H, C)
     b = problem.basis
     fine = make_basis(b.n, b.degree, 16)
     G, E, d0 = problem.expand(z, data)
@@ -111,7 +118,7 @@ def _diagnostics(problem, z, data, lam, mu, H):
         geodesic_curvature=jnp.max(jnp.abs(pq["geo"] / s)),
         regularity_margin=1.0 - jnp.max(jnp.abs(pq["x"])),
         width_gauge=jnp.max(pq["gauge"]),
-        **_hessian_diagnostics(H),
+        **_hessian_diagnostics(H, C),
     )
 
 
@@ -120,9 +127,12 @@ def _compiled(problem: Problem, opts: SolverOptions):
     """The jitted solve for one discretisation, model and method (cached)."""
 
     def run(z0, lam0, data0, data, tols, first_step, bending_stiffness, length):
-        stage, steps, stages = run_solver(problem, opts, z0, lam0, data0, data, tols, first_step)
+        # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
+        # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
+        stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step)
         z, lam, mu, result = stage.z, stage.lam, stage.mu, stage.result
-        diag = _diagnostics(problem, z, data, lam, mu, stage.hessian)
+        sg = jax.lax.stop_gradient
+        diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(stage.hessian), sg(stage.jacobian))
         energy = problem.energy(z, data)
         ok = (result == 0)
         result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)

@@ -1,0 +1,120 @@
+r"""Derivatives of an equilibrium with respect to the scene, by the implicit function theorem.
+
+At a converged solve the unknowns z and the multipliers lam satisfy the KKT conditions of
+
+    min_z  Xi(z; d)   s.t.   c(z; d) = 0,        d = the dimensionless scene (``SceneData``),
+
+    grad_z Phi(z, lam; d) = 0,     c(z; d) = 0,        Phi = Xi + lam . M c + mu/2 c . M c.
+
+Differentiating them along a change dd of the scene gives the tangent (dz, dlam) from one linear
+solve with the KKT matrix at the solution,
+
+    [ H    C^T M ] [ dz   ]      [ d/dd grad_z Phi ]
+    [ M C  0     ] [ dlam ]  = - [ M d/dd c        ],      H = grad_z^2 Phi,  C = dc/dz,
+
+whatever path of iterates (continuation stages, warm starts) led there: the derivative is that of
+the equilibrium, not of the iterations.  ``equilibrium`` wraps the solver in ``jax.custom_jvp``
+with this rule; reverse mode (``jax.grad``) transposes it, so a gradient costs one extra solve
+with the transposed KKT matrix.  Everything downstream (energy, reactions, sampled shapes) is an
+ordinary differentiable function of (z, lam, d).
+
+At a singular KKT matrix (a fold or bifurcation of equilibria, or a flat strip where the linearised
+clamp conditions lose rank) the derivative does not exist; the tangent is then NaN on purpose and
+the Solution's stats say ``singular == True``, so no gradient is silently wrong.  The tangent of a
+failed solve (``converged == False``) is NaN too.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._solver import SolverOptions, Stage, run_solver
+
+__all__ = ["equilibrium", "constrained_spectrum", "SINGULAR_CONDITION"]
+
+# A KKT system whose reduced Hessian (or clamp Jacobian) is conditioned worse than this loses every
+# digit of a float64 solve: the derivative is reported as undefined.
+SINGULAR_CONDITION = 1e12
+
+
+def constrained_spectrum(H, C):
+    """Eigenvalues of the Hessian restricted to the tangent space of the constraints, Z^T H Z with
+    Z an orthonormal basis of null(C), ascending; and the condition number of C (its largest over
+    its smallest singular value).
+
+    The restricted Hessian decides stability (all eigenvalues > 0: a strict local minimum on the
+    constraint manifold) and, with C of full rank, whether the KKT matrix is invertible.  The
+    penalty part mu C^T C of H vanishes on null(C), so H may be the augmented Hessian."""
+    m = C.shape[0]
+    _, sv, Vt = jnp.linalg.svd(C, full_matrices=True)
+    Z = Vt[m:].T
+    eig = jnp.linalg.eigvalsh(Z.T @ H @ Z)
+    c_cond = sv[0] / jnp.maximum(sv[-1], 1e-300)
+    return eig, c_cond
+
+
+def is_singular(eig, c_cond):
+    absmax = jnp.max(jnp.abs(eig))
+    absmin = jnp.min(jnp.abs(eig))
+    return (absmin <= absmax / SINGULAR_CONDITION) | (c_cond >= SINGULAR_CONDITION) | ~jnp.all(jnp.isfinite(eig))
+
+
+def _zero_tangent(x):
+    x = jnp.asarray(x)
+    if jnp.issubdtype(x.dtype, jnp.inexact):
+        return jnp.zeros_like(x)
+    return np.zeros(x.shape, dtype=jax.dtypes.float0)
+
+
+@functools.lru_cache(maxsize=None)
+def equilibrium(problem, opts: SolverOptions):
+    """``f(data, z0, lam0, data0, tols, first_step) -> (Stage, steps, stages)``: the solver's
+    final stage, differentiable in ``data`` by the implicit function theorem.  The start values
+    (z0, lam0, data0, first_step) and the tolerances carry no derivative."""
+
+    @jax.custom_jvp
+    def solve(data, z0, lam0, data0, tols, first_step):
+        return run_solver(problem, opts, z0, lam0, data0, data, tols, first_step)
+
+    @solve.defjvp
+    def solve_jvp(primals, tangents):
+        data = primals[0]
+        ddata = tangents[0]
+        stage, steps, stages = solve(*primals)
+        dz, dlam = kkt_tangent(problem, stage, data, ddata)
+        dstage = jax.tree_util.tree_map(_zero_tangent, stage)._replace(z=dz, lam=dlam)
+        return (stage, steps, stages), (dstage, _zero_tangent(steps), _zero_tangent(stages))
+
+    return solve
+
+
+def kkt_matrix(problem, H, C):
+    """[H C^T M; M C 0] at a solution."""
+    m = problem.constraint_weights()
+    k = C.shape[0]
+    CM = C * m[:, None]
+    return jnp.block([[H, CM.T], [CM, jnp.zeros((k, k), H.dtype)]])
+
+
+def kkt_tangent(problem, stage: Stage, data, ddata):
+    """(dz, dlam) of the equilibrium along the scene change ``ddata`` (NaN where singular)."""
+    z, lam, mu = stage.z, stage.lam, stage.mu
+    H, C = stage.hessian, stage.jacobian
+    m = problem.constraint_weights()
+    grad = jax.grad(problem.objective)
+    # Mixed derivatives d/dd grad_z Phi and d/dd c: one forward pass each, linear in ddata.
+    _, dg = jax.jvp(lambda d: grad(z, d, lam, mu), (data,), (ddata,))
+    _, dc = jax.jvp(lambda d: problem.constraints(z, d), (data,), (ddata,))
+    n = C.shape[1]
+    x = jnp.linalg.solve(kkt_matrix(problem, H, C), -jnp.concatenate([dg, m * dc]))
+    eig, c_cond = constrained_spectrum(H, C)
+    # No derivative at a singular point, nor of a failed solve (its last iterate is not an
+    # equilibrium: the implicit function theorem does not apply there).
+    bad = is_singular(eig, c_cond) | (stage.result != 0)
+    # (Scaling by a primal constant keeps the tangent linear, so reverse mode can transpose it.)
+    x = x * jnp.where(bad, jnp.nan, 1.0)
+    return x[:n], x[n:]

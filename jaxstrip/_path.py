@@ -1,0 +1,162 @@
+"""Quasi-static paths: follow a sequence of end-clamp poses with warm starts, as an assembly
+simulation does, and report folds and snap-through instead of jumping silently to another branch.
+
+Each pose is solved from the previous equilibrium (``solve(..., init=previous)``).  The solver's
+continuation refuses a corrector that lands far from its predictor (a branch jump), so past a
+fold the warm-started solve fails rather than switching branch.  ``path`` then reports a *fold*
+at that step: the stability eigenvalue (smallest eigenvalue of the Hessian restricted to the
+constraint manifold) has been falling towards zero.  With ``snap=True`` (default) it re-solves that
+pose from the default start, and if that finds an equilibrium, reports a *snap-through* to it
+(the shape jumps by ``jump`` L) and continues from there.  A change of stability between two
+consecutive converged steps is reported as a *stability change* (an equilibrium that is not a
+strict minimum is never followed silently).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import numpy as np
+
+from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene
+from ._solution import Solution
+from ._solve import solve
+
+__all__ = ["path", "Path", "PathEvent"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PathEvent:
+    """Something that happened at step ``index`` (the pose index): ``kind`` is "fold",
+    "snap-through", "stability change" or "failed"; ``message`` says what and what it means."""
+
+    index: int
+    kind: str
+    message: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Path:
+    """The result of ``path``: one entry per requested pose.
+
+    solutions: Solution per pose (None where no equilibrium was found).
+    energy, stability: arrays (nan where failed); stability is the smallest eigenvalue of the
+      restricted Hessian (units B / L; > 0 stable).
+    events: list of PathEvent.
+    completed: whether every pose has an equilibrium.
+    """
+
+    scenes: list
+    solutions: list
+    energy: np.ndarray
+    stability: np.ndarray
+    events: list
+
+    @property
+    def completed(self) -> bool:
+        return all(s is not None for s in self.solutions)
+
+
+def _shape_jump(a: Solution, b: Solution, n=101):
+    L = float(np.asarray(a.scene.strip.length))
+    xa = np.asarray(a.sample(n)[1])
+    xb = np.asarray(b.sample(n)[1])
+    return float(np.max(np.linalg.norm(xa - xb, axis=1))) / L
+
+
+def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = True,
+         model: Model | None = None, discretisation: Discretisation | None = None, tol=1e-10,
+         progress=None) -> Path:
+    """Follow the end clamp through ``end_poses`` (a sequence of Clamps) from ``scene``.
+
+    The first pose is solved from ``init`` (or from the default start); every later one from the
+    previous equilibrium.  ``progress``: optional callable ``progress(i, n)`` after each pose (the
+    CLI draws a progress bar with it).  Returns a ``Path``; never raises for a failed pose (its
+    entry is None and an event says why).
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
+    poses = list(end_poses)
+    if not poses:
+        raise InvalidSceneError("path needs at least one end pose")
+    for i, p in enumerate(poses):
+        if not isinstance(p, Clamp):
+            raise TypeError(f"end pose {i} must be a jaxstrip.Clamp, got {type(p).__name__}")
+    kw = dict(model=model, discretisation=discretisation, tol=tol, throw=False)
+    scenes, sols, energy, stab, events = [], [], [], [], []
+    prev = init
+    for i, pose in enumerate(poses):
+        try:
+            sc = Scene(scene.strip, scene.start, pose)
+        except InvalidSceneError as e:
+            raise InvalidSceneError(f"end pose {i}: {e}") from None
+        scenes.append(sc)
+        sol = solve(sc, init=prev, **kw)
+        if not sol.converged and prev is not None:
+            lam = float(np.asarray(prev.stats["stability_eigenvalue"]))
+            events.append(PathEvent(i, "fold", (
+                f"no equilibrium near the previous one at pose {i} ({sol.reason}); the stability "
+                f"eigenvalue was {lam:.3g} B/L at pose {i - 1}: the branch ends in a fold between "
+                f"poses {i - 1} and {i}")))
+            if snap:
+                fresh = solve(sc, **kw)
+                if fresh.converged:
+                    jump = _shape_jump(prev, fresh)
+                    events.append(PathEvent(i, "snap-through", (
+                        f"snap-through at pose {i}: the strip jumps to another equilibrium "
+                        f"(largest displacement {jump:.3g} L, energy {float(prev.energy):.6g} -> "
+                        f"{float(fresh.energy):.6g})")))
+                    sol = fresh
+        if sol.converged:
+            if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
+                events.append(PathEvent(i, "stability change", (
+                    f"the equilibrium is {'stable' if bool(sol.stats['stable']) else 'not stable'} at "
+                    f"pose {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "
+                    f"pose {i - 1} (stability eigenvalue {float(prev.stats['stability_eigenvalue']):.3g} -> "
+                    f"{float(sol.stats['stability_eigenvalue']):.3g} B/L)")))
+            sols.append(sol)
+            energy.append(float(np.asarray(sol.energy)))
+            stab.append(float(np.asarray(sol.stats["stability_eigenvalue"])))
+            prev = sol
+        else:
+            events.append(PathEvent(i, "failed", f"pose {i}: {sol.reason}"))
+            sols.append(None)
+            energy.append(np.nan)
+            stab.append(np.nan)
+        if progress is not None:
+            progress(i + 1, len(poses))
+    return Path(scenes, sols, np.asarray(energy), np.asarray(stab), events)
+
+
+def interpolate_poses(start: Clamp, end: Clamp, steps: int):
+    """``steps`` clamp poses from ``start`` (excluded) to ``end`` (included): positions linearly,
+    frames along the rotation geodesic."""
+    import jax.numpy as jnp
+
+    from ._geometry import clamp_frame, frame_matrix, rotation_log
+
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise InvalidSceneError(f"steps must be a positive integer, got {steps!r}")
+    ta, ea, _ = clamp_frame(jnp.asarray(start.tangent, float), jnp.asarray(start.width_direction, float))
+    tb, eb, _ = clamp_frame(jnp.asarray(end.tangent, float), jnp.asarray(end.width_direction, float))
+    Ra, Rb = frame_matrix(ta, ea), frame_matrix(tb, eb)
+    w = np.asarray(rotation_log(Rb @ Ra.T))
+    pa, pb = np.asarray(start.position, float), np.asarray(end.position, float)
+    out = []
+    for k in range(1, steps + 1):
+        h = k / steps
+        c = Clamp(pa + h * (pb - pa), ta, ea).moved(None, h * w)
+        out.append(Clamp(np.asarray(c.position), np.asarray(c.tangent), np.asarray(c.width_direction)))
+    return out
+
+
+def text_progress(stream=sys.stderr, width=30):
+    """A progress callback drawing ``[#####.....] i/n`` on ``stream`` (one line, redrawn)."""
+    def draw(i, n):
+        k = int(round(width * i / n))
+        stream.write(f"\r[{'#' * k}{'.' * (width - k)}] {i}/{n}")
+        if i == n:
+            stream.write("\n")
+        stream.flush()
+    return draw

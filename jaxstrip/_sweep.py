@@ -1,0 +1,147 @@
+"""Batched solves: ``sweep`` over any array field of a scene with ``jax.vmap``, optionally sharded
+across devices.
+
+Every member is solved by the same compiled program; a member that fails keeps its own result
+code and reason and does not affect the others (the batched while loops run until every member
+has stopped, each member's state frozen once it has).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._scene import Discretisation, InvalidSceneError, Model, Scene
+from ._solution import Solution
+from ._solve import solve
+
+__all__ = ["sweep", "SWEEP_FIELDS"]
+
+#: Scene fields ``sweep`` accepts as keywords: strip fields by name, clamp fields as
+#: ``start_position``, ``end_tangent``, ... (arrays with a leading batch axis).
+SWEEP_FIELDS = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature") + tuple(
+    f"{c}_{f}" for c in ("start", "end") for f in ("position", "tangent", "width_direction"))
+
+
+def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
+    """(scene with the swept fields replaced by their batches, in_axes tree)."""
+    def leaf(owner, name, value):
+        return fields.get(name if owner == "strip" else f"{owner}_{name}", value)
+
+    def axes(owner, name):
+        key = name if owner == "strip" else f"{owner}_{name}"
+        return 0 if key in fields else None
+
+    import dataclasses
+
+    strip = object.__new__(type(scene.strip))
+    strip_axes = object.__new__(type(scene.strip))
+    for f in dataclasses.fields(scene.strip):
+        object.__setattr__(strip, f.name, jnp.asarray(leaf("strip", f.name, getattr(scene.strip, f.name)), float))
+        object.__setattr__(strip_axes, f.name, axes("strip", f.name))
+    clamps, clamp_axes = [], []
+    for owner in ("start", "end"):
+        c = getattr(scene, owner)
+        cl, ca = object.__new__(type(c)), object.__new__(type(c))
+        for f in dataclasses.fields(c):
+            object.__setattr__(cl, f.name, jnp.asarray(leaf(owner, f.name, getattr(c, f.name)), float))
+            object.__setattr__(ca, f.name, axes(owner, f.name))
+        clamps.append(cl)
+        clamp_axes.append(ca)
+    batched, in_axes = object.__new__(Scene), object.__new__(Scene)
+    for obj, vals in ((batched, (strip, *clamps)), (in_axes, (strip_axes, *clamp_axes))):
+        for name, v in zip(("strip", "start", "end"), vals):
+            object.__setattr__(obj, name, v)
+    return batched, in_axes
+
+
+@functools.lru_cache(maxsize=None)
+def _vmapped(in_axes, method, constraints, model, disc):
+    """The jitted, vmapped solve for one set of swept fields (in_axes: a Scene of 0 / None leaves,
+    hashable) and solver settings; cached so that a new batch of the same shape reuses it."""
+
+    def one(scene, tol):
+        return solve(scene, method, model=model, discretisation=disc, constraints=constraints, tol=tol, throw=False)
+
+    return jax.jit(jax.vmap(one, in_axes=(in_axes, None)))
+
+
+def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
+          discretisation: Discretisation | None = None, constraints: str = "augmented_lagrangian",
+          tol=1e-10, devices=None, **fields) -> Solution:
+    """Solve ``scene`` for a batch of values of one or more of its fields, in one compiled,
+    vmapped program.
+
+    Example: ``js.sweep(scene, width=np.linspace(0.02, 0.2, 64))``.  Keywords are the strip's
+    field names (``width``, ``thickness``, ...) and ``start_position``, ``end_position``,
+    ``end_tangent``, ``end_width_direction`` etc. for the clamps, each an array whose leading axis
+    is the batch (all of one length).  Fields not named keep the scene's value.
+
+    ``devices``: ``None`` (default) shards the batch over all local devices when there are
+    several and the batch divides evenly among them (``jax.sharding``: each device solves its
+    slice), else runs on the default device; pass a list of devices to choose.
+
+    Returns one Solution whose arrays have the batch as leading axis: ``converged`` is a boolean
+    array, ``reason`` a list; ``solution[i]`` is member i as an ordinary Solution.  Members that
+    fail say so and leave the others untouched.  Every member is validated like a Scene (one
+    clear error names the first bad member).  A new batch of the same size and fields reuses the
+    compiled program.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
+    if not fields:
+        raise InvalidSceneError(f"sweep needs at least one field to sweep; one of {', '.join(SWEEP_FIELDS)}")
+    unknown = sorted(set(fields) - set(SWEEP_FIELDS))
+    if unknown:
+        raise InvalidSceneError(f"cannot sweep {', '.join(unknown)}: choose from {', '.join(SWEEP_FIELDS)}")
+    arrays = {}
+    for k, v in fields.items():
+        a = np.asarray(v, dtype=float)
+        want = 1 if k in SWEEP_FIELDS[:6] else 2
+        if a.ndim != want or (want == 2 and a.shape[1] != 3):
+            shape = "(m,)" if want == 1 else "(m, 3)"
+            raise InvalidSceneError(f"sweep field {k} must have shape {shape}, got {a.shape}")
+        arrays[k] = a
+    sizes = {k: a.shape[0] for k, a in arrays.items()}
+    if len(set(sizes.values())) != 1:
+        raise InvalidSceneError(f"swept fields must have the same length, got {sizes}")
+    m = next(iter(sizes.values()))
+    if m == 0:
+        raise InvalidSceneError("sweep got an empty batch")
+    _validate_members(scene, arrays, m)
+    batched, in_axes = _batched_scene(scene, {k: jnp.asarray(a) for k, a in arrays.items()})
+    model = model or Model()
+    disc = discretisation or Discretisation()
+    devs = list(devices) if devices is not None else jax.local_devices()
+    if len(devs) > 1 and m % len(devs) == 0:
+        from jax.sharding import NamedSharding, PartitionSpec, Mesh
+
+        mesh = Mesh(np.array(devs), ("batch",))
+        shard = NamedSharding(mesh, PartitionSpec("batch"))
+        batched = jax.tree_util.tree_map(
+            lambda x, ax: jax.device_put(x, shard) if ax == 0 else x, batched, in_axes,
+            is_leaf=lambda x: x is None)
+    fn = _vmapped(in_axes, method, constraints, model, disc)
+    return fn(batched, jnp.asarray(tol, float))
+
+
+def _validate_members(scene: Scene, arrays: dict, m: int):
+    """Build (and so validate) every member's Scene on the host; the first bad member raises."""
+    from ._scene import Clamp, Strip
+    import dataclasses
+
+    for i in range(m):
+        sv = {f.name: arrays.get(f.name, [getattr(scene.strip, f.name)] * m)[i] for f in dataclasses.fields(scene.strip)}
+        try:
+            strip = Strip(**{k: np.asarray(v, float) for k, v in sv.items()})
+            clamps = []
+            for owner in ("start", "end"):
+                c = getattr(scene, owner)
+                cv = {f.name: arrays.get(f"{owner}_{f.name}", [getattr(c, f.name)] * m)[i] for f in dataclasses.fields(c)}
+                clamps.append(Clamp(**{k: np.asarray(v, float) for k, v in cv.items()}))
+            Scene(strip, *clamps)
+        except InvalidSceneError as e:
+            raise InvalidSceneError(f"sweep member {i}: {e}") from None

@@ -1,0 +1,179 @@
+"""Derivatives of equilibria with respect to the scene (implicit function theorem), against
+central differences of converged solves, which know nothing of the implicit rule."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip import examples
+from jaxstrip._geometry import rotation_matrix
+
+# theta: end position (3), end rotation vector (3), start position (3), start rotation (3),
+# relative changes of width, thickness and Young's modulus (3).
+N_THETA = 15
+NAMES = ["end x", "end y", "end z", "end rot x", "end rot y", "end rot z",
+         "start x", "start y", "start z", "start rot x", "start rot y", "start rot z",
+         "width", "thickness", "modulus"]
+
+
+def scene_of(base: js.Scene, theta):
+    Re, Rs = rotation_matrix(theta[3:6]), rotation_matrix(theta[9:12])
+    end = js.Clamp(base.end.position + theta[0:3], Re @ base.end.tangent, Re @ base.end.width_direction)
+    start = js.Clamp(base.start.position + theta[6:9], Rs @ base.start.tangent, Rs @ base.start.width_direction)
+    st = base.strip
+    strip = js.Strip(st.length, st.width * (1 + theta[12]), st.thickness * (1 + theta[13]),
+                     st.youngs_modulus * (1 + theta[14]), st.poisson_ratio, st.reference_curvature)
+    return js.Scene(strip, start, end)
+
+
+def observables(sol: js.Solution):
+    """Energy, end force, start moment and the midpoint: what a design objective would use."""
+    _, x, _ = sol.sample(5)
+    return jnp.concatenate([sol.energy[None], sol.reactions.end.force, sol.reactions.start.moment, x[2]])
+
+
+def outputs(theta, base, init):
+    return observables(js.solve(scene_of(base, theta), init=init))
+
+
+jacobian = jax.jit(jax.jacfwd(outputs))
+# Reverse mode, batched: the energy's gradient for a batch of scenes.
+energy_gradients = jax.jit(jax.vmap(jax.grad(lambda th, b, i: js.solve(scene_of(b, th), init=i).energy),
+                                    in_axes=(0, None, None)))
+
+
+def _as_arrays(scene):
+    return jax.tree_util.tree_map(jnp.asarray, scene)
+
+
+@pytest.fixture(scope="module", params=["planar", "spatial", "curved"])
+def solved(request):
+    base = _as_arrays(examples.EXAMPLES[request.param]())
+    return request.param, base, js.solve(base)
+
+
+def _central_differences(base, sol, h):
+    """Richardson-extrapolated central differences (steps 2h and h: error O(h^4)); plain central
+    differences at h = 1e-5 carry a truncation error of 1e-6 on the curved band, which is stiff
+    in its own plane."""
+    return (4.0 * _plain_central_differences(base, sol, h) - _plain_central_differences(base, sol, 2 * h)) / 3.0
+
+
+def _plain_central_differences(base, sol, h):
+    cols = []
+    for i in range(N_THETA):
+        e = np.zeros(N_THETA)
+        e[i] = h
+        plus = js.solve(scene_of(base, jnp.asarray(e)), init=sol, tol=1e-13)
+        minus = js.solve(scene_of(base, jnp.asarray(-e)), init=sol, tol=1e-13)
+        cols.append((np.asarray(observables(plus)) - np.asarray(observables(minus))) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+def test_jacobian_matches_central_differences(solved):
+    """Forward-mode derivatives of energy, reactions and a sampled position with respect to
+    both clamp poses, width, thickness and modulus agree with central differences of converged
+    solves (Richardson-extrapolated, h = 1e-5) to 1e-6 relative to each output's largest
+    derivative."""
+    name, base, sol = solved
+    J = np.asarray(jacobian(jnp.zeros(N_THETA), base, sol))
+    assert np.all(np.isfinite(J))
+    fd = _central_differences(base, sol, 1e-5)
+    scale = np.abs(fd).max(axis=1, keepdims=True)
+    err = np.abs(J - fd) / scale
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < 1e-6, f"{name}: d(output {worst[0]})/d({NAMES[worst[1]]}) off by {err.max():.2e}"
+
+
+def test_energy_derivative_is_the_reaction(solved):
+    """dE/d(clamp position) is the clamp's reaction force and dE/d(clamp rotation) its moment,
+    for both clamps (the reactions are defined that way; here the derivative comes from the
+    implicit function theorem, the reactions from the envelope theorem with an adjoint
+    correction)."""
+    name, base, sol = solved
+    g = np.asarray(jacobian(jnp.zeros(N_THETA), base, sol))[0]
+    r = sol.reactions
+    scale = max(np.abs(np.asarray(r.end.force)).max(), np.abs(np.asarray(r.end.moment)).max())
+    for got, want in [(g[0:3], r.end.force), (g[3:6], r.end.moment), (g[6:9], r.start.force), (g[9:12], r.start.moment)]:
+        np.testing.assert_allclose(got, np.asarray(want), rtol=0, atol=1e-9 * scale)
+    # Thickness and modulus enter only B = E h^3 b / (12 (1 - nu^2)), not the shape:
+    # d/dtheta of E (1 + theta)^3 and of E (1 + theta) at theta = 0.
+    np.testing.assert_allclose(g[13], 3.0 * float(sol.energy), rtol=1e-9)
+    np.testing.assert_allclose(g[14], float(sol.energy), rtol=1e-9)
+
+
+def test_reverse_mode_batched_equals_forward(solved):
+    """jax.grad under jax.vmap and jax.jit equals the forward-mode row, member by member."""
+    name, base, sol = solved
+    thetas = jnp.zeros((2, N_THETA)).at[1, 12].set(-0.05).at[1, 0].set(-0.002)
+    G = np.asarray(energy_gradients(thetas, base, sol))
+    for i in range(2):
+        row = np.asarray(jacobian(thetas[i], base, sol))[0]
+        np.testing.assert_allclose(G[i], row, rtol=1e-8, atol=1e-10 * np.abs(row).max())
+
+
+def test_warm_start_does_not_change_the_derivative():
+    """The derivative is that of the equilibrium: starting the same solve from another nearby
+    equilibrium (more continuation stages, other iterates) gives the same Jacobian."""
+    base = _as_arrays(examples.spatial())
+    sol = js.solve(base)
+    other = js.solve(scene_of(base, jnp.zeros(N_THETA).at[0].set(-0.02).at[4].set(0.05)))
+    J1 = np.asarray(jacobian(jnp.zeros(N_THETA), base, sol))
+    J2 = np.asarray(jacobian(jnp.zeros(N_THETA), base, other))
+    np.testing.assert_allclose(J2, J1, rtol=0, atol=1e-8 * np.abs(J1).max())
+
+
+def test_failed_solve_has_nan_derivatives():
+    """A flat straight strip pulled to exactly its full length is degenerate (the linearised
+    clamp conditions lose rank there, the rulings are undetermined) and the solve does not
+    converge; its derivative must then be NaN, not the implicit derivative at the last iterate."""
+    base = _as_arrays(examples.planar())
+    start = js.Clamp([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    end = js.Clamp([float(base.strip.length), 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    scene = _as_arrays(js.Scene(base.strip, start, end))
+    sol = js.solve(scene, throw=False)
+    assert not sol.converged
+    J = np.asarray(jacobian(jnp.zeros(N_THETA), scene, sol))
+    assert np.all(np.isnan(J))
+
+
+def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
+    """At an equilibrium whose Hessian restricted to the constraint manifold has a zero
+    eigenvalue (a fold or bifurcation point), the stats say singular and the tangent is NaN.
+    Built from the planar equilibrium by removing the smallest restricted eigenvalue from its
+    Hessian (a converged solve cannot be steered onto such a point to float64 precision: the
+    restricted eigenvalue vanishes only like the square root of the distance to a fold)."""
+    from jaxstrip._implicit import constrained_spectrum, is_singular, kkt_tangent
+    from jaxstrip._solution import scene_data
+    from jaxstrip._solve import _hessian_diagnostics
+    from jaxstrip._solver import Stage
+
+    sol = planar_solution
+    problem = sol.meta.problem
+    data = scene_data(sol.scene)
+    z = problem.compress(sol.control, data)
+    H, C = jax.jit(problem.hessian_and_jacobian)(z, data, sol.multipliers, sol.penalty)
+    eig, c_cond = constrained_spectrum(H, C)
+    assert not bool(is_singular(eig, c_cond)) and float(eig[0]) > 0  # regular and stable
+    _, _, Vt = np.linalg.svd(np.asarray(C), full_matrices=True)
+    Z = Vt[C.shape[0]:].T
+    w, U = np.linalg.eigh(Z.T @ np.asarray(H) @ Z)
+    v = Z @ U[:, 0]
+    H0 = jnp.asarray(np.asarray(H) - w[0] * np.outer(v, v))  # restricted eigenvalue 0, rest unchanged
+    diag = _hessian_diagnostics(H0, C)
+    assert bool(diag["singular"]) and not bool(diag["stable"])
+    stage = Stage(z, sol.multipliers, sol.penalty, jnp.asarray(0), jnp.asarray(1), H0, None, C)
+    ddata = jax.tree_util.tree_map(jnp.zeros_like, data)
+    ddata = type(data)(*[getattr(ddata, f) for f in ("wbar", "kg0", "p0", "t0", "e0")],
+                       jnp.array([0.01, 0.0, 0.0]), ddata.t1, ddata.e1)
+    dz, dlam = kkt_tangent(problem, stage, data, ddata)
+    assert np.all(np.isnan(np.asarray(dz))) and np.all(np.isnan(np.asarray(dlam)))
+    # The unmodified Hessian gives a finite tangent.
+    dz, _ = kkt_tangent(problem, stage._replace(hessian=H), data, ddata)
+    assert np.all(np.isfinite(np.asarray(dz)))
