@@ -14,7 +14,7 @@ from ._solution import Reaction, Reactions, Solution, SolveError  # noqa: E402
 from ._solve import solve  # noqa: E402
 from ._solver import MESSAGES, RESULTS  # noqa: E402
 from ._io import load_scene, read_result, save_scene, write_result  # noqa: E402
-from ._plot import plot_fields, plot_solution, plot_solutions  # noqa: E402
+from ._plot import animate_path, plot_fields, plot_solution, plot_solutions  # noqa: E402
 from ._export import export, export_csv, export_json, export_obj, export_vtk  # noqa: E402
 from ._path import Path, PathEvent, interpolate_poses, path  # noqa: E402
 from ._sweep import SWEEP_FIELDS, sweep  # noqa: E402
@@ -25,7 +25,7 @@ __all__ = [
     "Clamp", "Discretisation", "InvalidSceneError", "Model", "Scene", "Strip",
     "Reaction", "Reactions", "Solution", "SolveError", "solve", "MESSAGES", "RESULTS",
     "load_scene", "save_scene", "write_result", "read_result",
-    "plot_solution", "plot_fields", "plot_solutions",
+    "plot_solution", "plot_fields", "plot_solutions", "animate_path",
     "export", "export_obj", "export_vtk", "export_csv", "export_json",
     "path", "Path", "PathEvent", "interpolate_poses", "sweep", "SWEEP_FIELDS",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 from ._io import atomic_path
 from ._solution import Solution, SolveError
 
-__all__ = ["plot_solution", "plot_fields", "plot_solutions", "COLOR_FIELDS"]
+__all__ = ["plot_solution", "plot_fields", "plot_solutions", "animate_path", "COLOR_FIELDS"]
 
 #: Fields a surface can be coloured by, with their colorbar labels.
 COLOR_FIELDS = {
@@ -25,6 +25,8 @@ COLOR_FIELDS = {
     "tau_g": r"geodesic torsion $\tau_g L$ [-]",
     "d0": r"ruling slope $d_0$ [-]",
     "regularity": r"regularity $w\,(d_0' - \kappa_g (1 + d_0^2))$ [-], must stay in (-1, 1)",
+    "sigma": r"Bishop angle $\sigma$ of the width direction [rad]",
+    "bending_stress": "bending stress at the more curved edge [units of E, Pa for SI input]",
 }
 
 
@@ -216,7 +218,8 @@ def plot_solutions(solutions, path=None, color_by: str = "energy_density", n_len
 
 
 def plot_fields(solution, path=None, n: int = 201):
-    """Curvatures (kappa_n L, kappa_g L, tau_g L), the ruling slope d0, the regularity variable
+    """Curvatures (kappa_n L, kappa_g L, tau_g L), the ruling slope d0 and the Bishop angle sigma
+    of the width direction, the regularity variable
     (must stay inside (-1, 1)) and the bending energy density along arc length.  Returns the
     Figure; saves to ``path`` when given (atomically)."""
     _require_converged(solution, False)
@@ -230,8 +233,10 @@ def plot_fields(solution, path=None, n: int = 201):
     ax.plot(s, f["tau_g"], label=r"$\tau_g L$")
     ax.set_ylabel("curvature × L [-]")
     ax.legend(fontsize="small")
-    axes[1].plot(s, f["d0"], color="tab:purple")
-    axes[1].set_ylabel(r"ruling slope $d_0$ [-]")
+    axes[1].plot(s, f["d0"], color="tab:purple", label=r"ruling slope $d_0$ [-]")
+    axes[1].plot(s, f["sigma"], color="tab:orange", label=r"Bishop angle $\sigma$ [rad]")
+    axes[1].set_ylabel(r"$d_0$, $\sigma$")
+    axes[1].legend(fontsize="small")
     ax = axes[2]
     ax.plot(s, f["regularity"], color="tab:brown")
     for y in (-1.0, 1.0):
@@ -246,3 +251,44 @@ def plot_fields(solution, path=None, n: int = 201):
     if path is not None:
         _save(fig, path)
     return fig
+
+
+def animate_path(path_result, out, *, color_by: str = "energy_density", fps: int = 8,
+                 n_length: int = 101, n_width: int = 5):
+    """Animated GIF of a quasi-static ``path`` (one frame per pose with an equilibrium, same axes
+    and colour scale throughout; poses without one are skipped and named in the frame title).
+    Written atomically.  Returns the number of frames."""
+    matplotlib, _, _, _ = _mpl()
+    from PIL import Image
+
+    sols = [(i, s) for i, s in enumerate(path_result.solutions) if s is not None]
+    if not sols:
+        raise SolveError("no equilibrium on this path to animate")
+    data = [(i, s, *_surface_data(s, color_by, n_length, n_width, False)) for i, s in sols]
+    lo = min(float(np.min(v)) for *_, v in data)
+    hi = max(float(np.max(v)) for *_, v in data)
+    if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1e-300):
+        lo, hi = lo - 0.5 * max(abs(lo), 1e-12), hi + 0.5 * max(abs(hi), 1e-12)
+    norm = matplotlib.colors.Normalize(lo, hi)
+    P = np.concatenate([X.reshape(-1, 3) for _, _, X, _ in data])
+    L = float(np.asarray(sols[0][1].scene.strip.length))
+    lo3, hi3 = P.min(0) - 0.15 * L, P.max(0) + 0.15 * L
+    events = {e.index: e.kind for e in path_result.events}
+    frames = []
+    for i, s, X, v in data:
+        fig = _new_figure((6.4, 5.2))
+        ax = fig.add_subplot(projection="3d")
+        label = f"pose {i + 1}/{len(path_result.solutions)}  E = {float(np.asarray(s.energy)):.4g}"
+        if i in events:
+            label += f"  [{events[i]}]"
+        _draw(ax, s, X, v, color_by, norm, "viridis", label, False)
+        ax.set_xlim(lo3[0], hi3[0])
+        ax.set_ylim(lo3[1], hi3[1])
+        ax.set_zlim(lo3[2], hi3[2])
+        ax.set_box_aspect(tuple(hi3 - lo3))
+        fig.canvas.draw()
+        frames.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("P", palette=Image.ADAPTIVE))
+    with atomic_path(out) as tmp:
+        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
+                       duration=int(1000 / max(fps, 1)), loop=0)
+    return len(frames)

@@ -83,6 +83,11 @@ class Solution:
     reactions: Reactions
     diagnostics: dict
     meta: _Meta
+    # Second-order data at the solution (not differentiated): the Hessian of the augmented
+    # Lagrangian in the free unknowns and the clamp-constraint Jacobian; stability analysis and
+    # the implicit derivatives use them.
+    hessian: jax.Array = None
+    constraint_jacobian: jax.Array = None
 
     @property
     def converged(self):
@@ -141,7 +146,8 @@ class Solution:
 
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
-        (times L, dimensionless), d0, the regularity variable x; the bending energy density per
+        (times L, dimensionless), d0, the Bishop angle sigma of the width direction (rad,
+        sigma' = tau_g, sigma(0) = 0), the regularity variable x; the bending energy density per
         unit length (energy / length); the largest principal curvature across the width,
         ``max_curvature`` (1 / length), and the bending stress there, ``bending_stress``
         (E h kappa / (2 (1 - nu^2)), units of E)."""
@@ -156,12 +162,13 @@ class Solution:
 
 def _solution_flatten(sol):
     children = (sol.scene, sol.control, sol.multipliers, sol.penalty, sol.result, sol.energy,
-                sol.reactions, sol.diagnostics)
+                sol.reactions, sol.diagnostics, sol.hessian, sol.constraint_jacobian)
     return children, sol.meta
 
 
 def _solution_unflatten(meta, children):
-    return Solution(*children, meta)
+    *head, H, C = children
+    return Solution(*head, meta, H, C)
 
 
 jax.tree_util.register_pytree_node(Solution, _solution_flatten, _solution_unflatten)
@@ -249,16 +256,37 @@ def _fields(sol: Solution, n: int):
     if problem.formulation == "darboux":
         s, ev = _darboux_eval(sol, n)
         out = dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
-                   energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"])
+                   energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"],
+                   sigma=_bishop_angle(problem, sol.control, s))
         return dict(out, **_stress(sol.scene.strip, out))
     u, s = _uniform_parameters(problem, sol.control, n)
     v, _ = _curve_eval(problem, sol.control, u)
     pq = point_quantities_batched(v, data.wbar, data.kg0, problem.model.width_term)
     B = sol.scene.strip.bending_stiffness
     # energy per unit u -> per unit arc length: divide by the speed; B / L^2 per unit length.
+    # sigma' = tau_g: cumulative trapezoid on the sample grid for the local formulation.
+    tg = pq["tg"]
+    sigma = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (tg[1:] + tg[:-1]) * jnp.diff(s / s[-1]))])
     out = dict(s=s * L, kappa_n=pq["kn"], kappa_g=pq["kg"], tau_g=pq["tg"], d0=v[:, 12],
-               energy_density=pq["energy"] / pq["speed"] * B / L**2, regularity=pq["x"])
+               energy_density=pq["energy"] / pq["speed"] * B / L**2, regularity=pq["x"], sigma=sigma)
     return dict(out, **_stress(sol.scene.strip, out))
+
+
+def _bishop_angle(problem, control, s):
+    """sigma(s) = int_0^s tau_g: the angle of the width direction in the relatively parallel
+    (Bishop) frame started with m2(0) = e(0) (e = -sin sigma m1 + cos sigma m2, sigma' = tau_g).
+    tau_g = -d0 kappa_n is a product of splines: 8-point Gauss-Legendre on each sample interval
+    (exact to round-off for the default degree)."""
+    from ._basis import evaluate_basis
+
+    k, a = control
+    xg, wg = np.polynomial.legendre.leggauss(8)
+    h = jnp.diff(s)
+    nodes = s[:-1, None] + 0.5 * h[:, None] * (jnp.asarray(xg)[None, :] + 1.0)
+    B0 = evaluate_basis(problem.basis, nodes.ravel(), 0)
+    tg = (-(B0 @ a) * (B0 @ k)).reshape(nodes.shape)
+    per = 0.5 * h * (tg @ jnp.asarray(wg))
+    return jnp.concatenate([jnp.zeros(1), jnp.cumsum(per)])
 
 
 def _stress(strip, f):

@@ -144,7 +144,8 @@ def _compiled(problem: Problem, opts: SolverOptions):
         keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
         worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
         diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst)
-        return problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag
+        return (problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag,
+                sg(stage.hessian), sg(stage.jacobian))
 
     return jax.jit(run)
 
@@ -216,13 +217,13 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     tols = default_tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()
-    control, lam, mu, result, energy, reactions, diag = _compiled(problem, opts)(
+    control, lam, mu, result, energy, reactions, diag, H, C = _compiled(problem, opts)(
         z0, lam0, data0, data, tols, jnp.asarray(first_step, float),
         scene.strip.bending_stiffness, L)
     if not traced:
         jax.block_until_ready(energy)
         diag = dict(diag, solve_time_s=time.perf_counter() - t_start)
-    sol = Solution(scene, control, lam, mu, result, energy, reactions, diag, _Meta(problem, method, constraints))
+    sol = Solution(scene, control, lam, mu, result, energy, reactions, diag, _Meta(problem, method, constraints), H, C)
     if throw and not traced and not bool(np.all(np.asarray(result) == 0)):
         raise SolveError(f"solve failed: {sol.reason}")
     return sol

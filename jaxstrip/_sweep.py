@@ -66,7 +66,13 @@ def _vmapped(in_axes, method, constraints, model, disc):
     def one(scene, tol):
         return solve(scene, method, model=model, discretisation=disc, constraints=constraints, tol=tol, throw=False)
 
-    return jax.jit(jax.vmap(one, in_axes=(in_axes, None)))
+    fn = jax.jit(jax.vmap(one, in_axes=(in_axes, None)))
+    _BUILT.append(fn)
+    return fn
+
+
+# Every compiled sweep built so far (the compilation-count test reads their cache sizes).
+_BUILT: list = []
 
 
 def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,

@@ -13,7 +13,7 @@ import numpy as np
 
 from ._scene import Clamp, Scene, Strip
 
-__all__ = ["planar", "spatial", "curved", "EXAMPLES"]
+__all__ = ["planar", "spatial", "curved", "EXAMPLES", "run_examples"]
 
 E_PET = 4.0e9
 NU_PET = 0.38
@@ -81,3 +81,65 @@ def curved(radius=4.0, width=1.0, bend=0.6, twist=0.2) -> Scene:
 
 
 EXAMPLES = {"planar": planar, "spatial": spatial, "curved": curved}
+
+
+def run_examples(out_dir) -> list:
+    """The main job: solve the three examples, draw each converged one to
+    ``out_dir/figures/example_<name>.png`` and write ``out_dir/results.md``.  A failed example is
+    reported as failed with its reason (never drawn as if it were an equilibrium).  Returns one
+    dict per example (name, converged, reason, energy, unit = B/L, iterations, residuals)."""
+    import os
+    import time
+
+    from ._io import _atomic_write_text
+    from ._plot import plot_solution
+    from ._solve import solve
+    from .reference import clamped_elastica
+
+    figdir = os.path.join(out_dir, "figures")
+    os.makedirs(figdir, exist_ok=True)
+    rows = []
+    for name, make in EXAMPLES.items():
+        scene = make()
+        t = time.perf_counter()
+        sol = solve(scene, throw=False)
+        wall = time.perf_counter() - t
+        B = float(np.asarray(scene.strip.bending_stiffness))
+        L = float(np.asarray(scene.strip.length))
+        st = sol.stats
+        row = dict(name=name, converged=sol.converged, reason=sol.reason, wall=wall,
+                   energy=float(np.asarray(sol.energy)), unit=B / L, iterations=int(st["iterations"]),
+                   dev=float(st["developability"]), geo=float(st["geodesic_curvature"]),
+                   stretch=float(st["speed_deviation"]), closure=float(st.get("clamp_closure", 0.0)),
+                   margin=float(st["regularity_margin"]), cond=float(st["hessian_condition"]),
+                   stable=bool(st["stable"]))
+        if sol.converged:
+            plot_solution(sol, os.path.join(figdir, f"example_{name}.png"))
+        if name == "planar":
+            ref = clamped_elastica(0.7, 0.0, math.pi / 4, guess=(-0.7, -4 * math.pi**2, 0.0), steps=20)
+            row["reference"] = ref.energy
+        rows.append(row)
+    lines = [
+        "# The paper's examples",
+        "",
+        "Produced by `python experiments/examples.py` (the README's main job; also",
+        "`jaxstrip examples --out DIR`).  Energies in units of B/L (B = D b).  Violations are the",
+        "largest pointwise values on a 16-point-per-span grid, dimensionless, measured on the",
+        "returned surface: developability L|det[t,d,d']|, geodesic L|kg - kg0|, stretch",
+        "||gamma'|| - 1|, and the closure of the second clamp (position / L and rotation in rad).",
+        "Dimensions and end poses: `jaxstrip/examples.py`.",
+        "",
+        "| example | converged | E / (B/L) | exact | iterations | wall (s, incl. compile) | developability | geodesic | stretch | clamp closure | regularity margin | Hessian condition | stable |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        e = f"{r['energy'] / r['unit']:.10g}" if r["converged"] else "—"
+        exact = f"{r['reference']:.10g}" if "reference" in r else "—"
+        if r["converged"]:
+            lines.append(f"| {r['name']} | yes | {e} | {exact} | {r['iterations']} | {r['wall']:.2f} | "
+                         f"{r['dev']:.1e} | {r['geo']:.1e} | {r['stretch']:.1e} | {r['closure']:.1e} | "
+                         f"{r['margin']:.3f} | {r['cond']:.1e} | {'yes' if r['stable'] else 'no'} |")
+        else:
+            lines.append(f"| {r['name']} | **no**: {r['reason']} | — | {exact} | {r['iterations']} | {r['wall']:.2f} | — | — | — | — | — | — | — |")
+    _atomic_write_text(os.path.join(out_dir, "results.md"), "\n".join(lines) + "\n")
+    return rows

@@ -93,6 +93,9 @@ def test_uniform_states_are_exact_3d_equilibria(kn, eta, kg, width_term):
         R, xr = _uniform_pose(w, si)
         assert np.allclose(xi, xr, atol=1e-9)
         assert np.allclose(di, eta * R[:, 0] + R[:, 1], atol=1e-8)
+    # The Bishop angle of the width direction grows linearly, sigma' = tau_g = -eta kn.
+    f = sol.fields(41)
+    np.testing.assert_allclose(np.asarray(f["sigma"]), -eta * kn * np.asarray(f["s"]), rtol=0, atol=1e-9)
     # The end force is parallel to the helix axis, which is w in the (fixed) body axes at s = 0.
     F = np.asarray(sol.reactions.end.force)
     axis = w / np.linalg.norm(w)
@@ -153,6 +156,7 @@ def test_3d_examples_are_isometric_to_the_flat_strip(example_solution):
     assert worst < 1e-5, (name, worst)
 
 
+@pytest.mark.slow
 def test_3d_energy_converges_under_refinement():
     """Example 2's energy at n = 16, 24 against n = 32: the error falls at least 4-fold
     (docs/convergence.md has the full table and the observed order)."""
@@ -175,19 +179,21 @@ def test_darboux_derivatives_match_finite_differences():
     rng = np.random.default_rng(3)
     z = jnp.asarray(np.concatenate([0.6 + 0.2 * rng.standard_normal(P.n), 0.2 * rng.standard_normal(P.n_free - P.n)]))
     lam = jnp.asarray(rng.standard_normal(6))
-    L = lambda zz: P.lagrangian(zz, data, lam)  # noqa: E731
-    g = np.asarray(jax.grad(L)(z))
-    H = np.asarray(P.hessian_and_jacobian(z, data, lam, 0.0)[0])
-    C = np.asarray(P.hessian_and_jacobian(z, data, lam, 0.0)[1])
+    # Jitted once each (op-by-op evaluation of the second derivatives takes a minute).
+    L = jax.jit(lambda zz: P.lagrangian(zz, data, lam))
+    grad = jax.jit(jax.grad(lambda zz: P.lagrangian(zz, data, lam)))
+    cons = jax.jit(lambda zz: P.constraints(zz, data))
+    H, C = (np.asarray(a) for a in jax.jit(P.hessian_and_jacobian)(z, data, lam, 0.0))
+    g = np.asarray(grad(z))
     eps = 1e-5
     for j in range(0, P.n_free, 3):
         e = np.zeros(P.n_free)
         e[j] = eps
         fd_g = (float(L(z + e)) - float(L(z - e))) / (2 * eps)
         assert abs(fd_g - g[j]) < 1e-6 * max(1.0, abs(g[j]))
-        fd_H = (np.asarray(jax.grad(L)(z + e)) - np.asarray(jax.grad(L)(z - e))) / (2 * eps)
+        fd_H = (np.asarray(grad(z + e)) - np.asarray(grad(z - e))) / (2 * eps)
         assert np.max(np.abs(fd_H - H[:, j])) < 1e-5 * max(1.0, np.max(np.abs(H[:, j])))
-        fd_C = (np.asarray(P.constraints(z + e, data)) - np.asarray(P.constraints(z - e, data))) / (2 * eps)
+        fd_C = (np.asarray(cons(z + e)) - np.asarray(cons(z - e))) / (2 * eps)
         assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))
 
 

@@ -59,11 +59,11 @@ def test_gradient_matches_central_differences(setup):
 def test_assembled_hessian_matches_autodiff_and_differences(setup):
     problem, data, z, lam, mu = setup
     H, C = jax.jit(problem.hessian_and_jacobian)(z, data, lam, mu)
-    H_ad = jax.hessian(problem.objective)(z, data, lam, mu)
+    H_ad = jax.jit(jax.hessian(problem.objective))(z, data, lam, mu)
     assert np.max(np.abs(H - H_ad)) <= 1e-11 * np.max(np.abs(H_ad))
-    C_ad = jax.jacfwd(problem.constraints)(z, data)
+    C_ad = jax.jit(jax.jacfwd(problem.constraints))(z, data)
     assert np.max(np.abs(C - C_ad)) <= 1e-12 * np.max(np.abs(C_ad))
-    grad = jax.grad(problem.objective)
+    grad = jax.jit(jax.grad(problem.objective))
     v = np.random.default_rng(3).standard_normal(z.shape)
     h = 1e-6
     fd = (grad(z + h * v, data, lam, mu) - grad(z - h * v, data, lam, mu)) / (2 * h)
@@ -74,7 +74,7 @@ def test_hessian_is_banded(setup):
     """Every density depends only on its own point: in the interleaved layout the Hessian of the
     free unknowns couples control values at most p indices apart (plus the two tangent lengths)."""
     problem, data, z, lam, mu = setup
-    H = np.asarray(problem.hessian(z, data, lam, mu))
+    H = np.asarray(jax.jit(problem.hessian)(z, data, lam, mu))
     assert H.shape == (problem.n_free, problem.n_free)
     # Map each free unknown to its control index.
     ctrl = problem.gather_idx[:, 0] // 7

@@ -129,20 +129,6 @@ def test_warm_start_does_not_change_the_derivative():
     np.testing.assert_allclose(J2, J1, rtol=0, atol=1e-8 * np.abs(J1).max())
 
 
-def test_failed_solve_has_nan_derivatives():
-    """A flat straight strip pulled to exactly its full length is degenerate (the linearised
-    clamp conditions lose rank there, the rulings are undetermined) and the solve does not
-    converge; its derivative must then be NaN, not the implicit derivative at the last iterate."""
-    base = _as_arrays(examples.planar())
-    start = js.Clamp([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    end = js.Clamp([float(base.strip.length), 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    scene = _as_arrays(js.Scene(base.strip, start, end))
-    sol = js.solve(scene, throw=False)
-    assert not sol.converged
-    J = np.asarray(jacobian(jnp.zeros(N_THETA), scene, sol))
-    assert np.all(np.isnan(J))
-
-
 def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     """At an equilibrium whose Hessian restricted to the constraint manifold has a zero
     eigenvalue (a fold or bifurcation point), the stats say singular and the tangent is NaN.
@@ -158,7 +144,7 @@ def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     problem = sol.meta.problem
     data = scene_data(sol.scene)
     z = problem.compress(sol.control, data)
-    H, C = jax.jit(problem.hessian_and_jacobian)(z, data, sol.multipliers, sol.penalty)
+    H, C = sol.hessian, sol.constraint_jacobian
     eig, c_cond = constrained_spectrum(H, C)
     assert not bool(is_singular(eig, c_cond)) and float(eig[0]) > 0  # regular and stable
     _, _, Vt = np.linalg.svd(np.asarray(C), full_matrices=True)
@@ -166,14 +152,19 @@ def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     w, U = np.linalg.eigh(Z.T @ np.asarray(H) @ Z)
     v = Z @ U[:, 0]
     H0 = jnp.asarray(np.asarray(H) - w[0] * np.outer(v, v))  # restricted eigenvalue 0, rest unchanged
-    diag = _hessian_diagnostics(H0, C)
+    diag = jax.jit(_hessian_diagnostics)(H0, C)
     assert bool(diag["singular"]) and not bool(diag["stable"])
-    stage = Stage(z, sol.multipliers, sol.penalty, jnp.asarray(0), jnp.asarray(1), H0, None, C)
+    stage = Stage(z, sol.multipliers, sol.penalty, jnp.asarray(0), jnp.asarray(1), H0, (H0, jnp.ones(H0.shape[0])), C)
     ddata = jax.tree_util.tree_map(jnp.zeros_like, data)
     ddata = type(data)(*[getattr(ddata, f) for f in ("wbar", "kg0", "p0", "t0", "e0")],
                        jnp.array([0.01, 0.0, 0.0]), ddata.t1, ddata.e1)
-    dz, dlam = kkt_tangent(problem, stage, data, ddata)
+    tangent = jax.jit(kkt_tangent, static_argnums=0)
+    dz, dlam = tangent(problem, stage, data, ddata)
     assert np.all(np.isnan(np.asarray(dz))) and np.all(np.isnan(np.asarray(dlam)))
-    # The unmodified Hessian gives a finite tangent.
-    dz, _ = kkt_tangent(problem, stage._replace(hessian=H), data, ddata)
+    # The unmodified Hessian gives a finite tangent ...
+    dz, _ = tangent(problem, stage._replace(hessian=H), data, ddata)
     assert np.all(np.isfinite(np.asarray(dz)))
+    # ... unless the solve failed: the last iterate of a failed solve is not an equilibrium and
+    # the implicit function theorem does not apply to it.
+    dz, _ = tangent(problem, stage._replace(hessian=H, result=jnp.asarray(3)), data, ddata)
+    assert np.all(np.isnan(np.asarray(dz)))

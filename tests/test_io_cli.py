@@ -192,7 +192,7 @@ def test_help_shows_example_and_exit_codes(capsys):
     assert main(["solve", "--help"]) == 0
     out = capsys.readouterr().out
     assert "jaxstrip solve planar.toml --out RESULT.json" in out
-    assert "exit codes" in out and "3  the solve did not converge" in out
+    assert "exit codes" in out and "3  a solve did not converge" in out
 
 
 # ------------------------------------------------------------------------------------ real solves

@@ -1,0 +1,50 @@
+site_name: jaxstrip
+site_description: Static equilibria of thin developable elastic strips, in JAX
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Tutorials:
+      - A first solve and a sweep: tutorial.md
+      - Gradients and inverse design: inverse_design.md
+  - The model: model.md
+  - Choosing a method and a discretisation: choosing.md
+  - Results:
+      - The paper's examples: results.md
+      - Convergence study: convergence.md
+      - Speed benchmark: benchmark.md
+  - API reference: api.md
+  - Dependencies: dependencies.md
+  - Status and hand-over: status.md
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+            docstring_style: google
+            merge_init_into_class: true
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
