@@ -19,6 +19,7 @@ nav:
       - The paper's examples: results.md
       - Convergence study: convergence.md
       - Speed benchmark: benchmark.md
+      - Width sweeps: width_sweep.md
   - API reference: api.md
   - Dependencies: dependencies.md
   - Status and hand-over: status.md

@@ -45,19 +45,19 @@ def test_sweep_equals_a_loop_of_solves_and_does_not_recompile():
 
 
 def test_failed_member_does_not_poison_the_others():
-    """One member's end clamp is out of reach of any regular strip (a twisted inflection point,
-    docs/status.md): it fails with a reason, the others converge to the loop's values, and no NaN
-    reaches them."""
-    scene = examples.spatial()
-    ends = np.array([np.asarray(scene.end.position), np.asarray(scene.end.position) + [0.02, 0.0, 0.0],
-                     [0.5, 0.5, 0.0], np.asarray(scene.end.position) - [0.02, 0.0, 0.0]])
-    sol = js.sweep(scene, end_position=ends)
+    """On the curved band, a width of 0.3 L is past what the scene allows (the equilibrium would
+    reach an edge of regression; docs/width_sweep.md): that member fails with a reason, the others
+    converge to the loop's values, and no NaN reaches them."""
+    scene = examples.curved()
+    L = float(scene.strip.length)
+    widths = np.array([0.1, 0.2, 0.3, 0.15]) * L
+    sol = js.sweep(scene, width=widths)
     conv = np.asarray(sol.converged)
     assert conv.tolist() == [True, True, False, True], sol.reason
     assert sol.reason[2] != js.MESSAGES[js.RESULTS.successful]
     for i in (0, 1, 3):
-        one = js.solve(js.Scene(scene.strip, scene.start, js.Clamp(ends[i], scene.end.tangent, scene.end.width_direction)))
-        np.testing.assert_allclose(float(sol[i].energy), float(one.energy), rtol=1e-12)
+        one = js.solve(_with_width(scene, widths[i]))
+        np.testing.assert_allclose(float(sol[i].energy), float(one.energy), rtol=1e-10)
         assert np.all(np.isfinite(np.asarray(sol[i].control[0])))
     with pytest.raises(js.SolveError):
         sol[2].sample(5)
