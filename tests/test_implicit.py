@@ -15,11 +15,12 @@ from jaxstrip import examples
 from jaxstrip._geometry import rotation_matrix
 
 # theta: end position (3), end rotation vector (3), start position (3), start rotation (3),
-# relative changes of width, thickness and Young's modulus (3).
-N_THETA = 15
+# relative changes of width, thickness, Young's modulus and Poisson ratio (4), and a change of the
+# reference curvature (times L; from 0 it makes a straight strip a curved band).
+N_THETA = 17
 NAMES = ["end x", "end y", "end z", "end rot x", "end rot y", "end rot z",
          "start x", "start y", "start z", "start rot x", "start rot y", "start rot z",
-         "width", "thickness", "modulus"]
+         "width", "thickness", "modulus", "poisson", "reference curvature"]
 
 
 def scene_of(base: js.Scene, theta):
@@ -28,7 +29,8 @@ def scene_of(base: js.Scene, theta):
     start = js.Clamp(base.start.position + theta[6:9], Rs @ base.start.tangent, Rs @ base.start.width_direction)
     st = base.strip
     strip = js.Strip(st.length, st.width * (1 + theta[12]), st.thickness * (1 + theta[13]),
-                     st.youngs_modulus * (1 + theta[14]), st.poisson_ratio, st.reference_curvature)
+                     st.youngs_modulus * (1 + theta[14]), st.poisson_ratio * (1 + theta[15]),
+                     st.reference_curvature + theta[16] / st.length)
     return js.Scene(strip, start, end)
 
 
@@ -78,7 +80,7 @@ def _plain_central_differences(base, sol, h):
 
 def test_jacobian_matches_central_differences(solved):
     """Forward-mode derivatives of energy, reactions and a sampled position with respect to
-    both clamp poses, width, thickness and modulus agree with central differences of converged
+    both clamp poses, width, thickness, modulus, Poisson ratio and reference curvature agree with central differences of converged
     solves (Richardson-extrapolated, h = 1e-5) to 1e-6 relative to each output's largest
     derivative."""
     name, base, sol = solved
@@ -102,10 +104,12 @@ def test_energy_derivative_is_the_reaction(solved):
     scale = max(np.abs(np.asarray(r.end.force)).max(), np.abs(np.asarray(r.end.moment)).max())
     for got, want in [(g[0:3], r.end.force), (g[3:6], r.end.moment), (g[6:9], r.start.force), (g[9:12], r.start.moment)]:
         np.testing.assert_allclose(got, np.asarray(want), rtol=0, atol=1e-9 * scale)
-    # Thickness and modulus enter only B = E h^3 b / (12 (1 - nu^2)), not the shape:
-    # d/dtheta of E (1 + theta)^3 and of E (1 + theta) at theta = 0.
-    np.testing.assert_allclose(g[13], 3.0 * float(sol.energy), rtol=1e-9)
-    np.testing.assert_allclose(g[14], float(sol.energy), rtol=1e-9)
+    # Thickness, modulus and Poisson ratio enter only B = E h^3 b / (12 (1 - nu^2)), not the
+    # shape: d/dtheta of E (1 + theta)^3, E (1 + theta) and E / (1 - nu^2 (1 + theta)^2).
+    E, nu = float(sol.energy), float(base.strip.poisson_ratio)
+    np.testing.assert_allclose(g[13], 3.0 * E, rtol=1e-9)
+    np.testing.assert_allclose(g[14], E, rtol=1e-9)
+    np.testing.assert_allclose(g[15], E * 2 * nu**2 / (1 - nu**2), rtol=1e-9)
 
 
 def test_reverse_mode_batched_equals_forward(solved):

@@ -1,0 +1,72 @@
+"""Throughput of a vmapped sweep against a Python loop of warm solves (issue 5, item 3).
+
+    python experiments/sweep_benchmark.py [--count 256]
+
+For the planar and the spatial example: COUNT widths (b/L from 0.02 to 0.2), solved
+
+  sweep        js.sweep(scene, width=widths): one compiled, vmapped program (warm: a second batch
+               of the same size with other widths)
+  loop         a Python loop of compiled js.solve calls from the default start
+  loop (cont.) the same loop, each solve started from the previous width's equilibrium (init=)
+
+in the same run. Prints solves per second and the ratio; docs/benchmark.md keeps the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import jax
+import numpy as np
+
+import jaxstrip as js
+from jaxstrip import examples
+
+
+def with_width(scene, w):
+    st = scene.strip
+    return js.Scene(js.Strip(st.length, w, st.thickness, st.youngs_modulus, st.poisson_ratio,
+                             st.reference_curvature), scene.start, scene.end)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--count", type=int, default=256)
+    args = ap.parse_args(argv)
+    rows = []
+    for name in ("planar", "spatial"):
+        scene = examples.EXAMPLES[name]()
+        L = float(scene.strip.length)
+        widths = np.geomspace(0.02, 0.2, args.count) * L
+        js.sweep(scene, width=widths * 1.001).energy.block_until_ready()  # compile
+        js.solve(scene)
+        t = time.perf_counter()
+        sol = js.sweep(scene, width=widths)
+        jax.block_until_ready(sol.energy)
+        t_sweep = time.perf_counter() - t
+        ok = np.asarray(sol.converged)
+        t = time.perf_counter()
+        loop = [js.solve(with_width(scene, w), throw=False) for w in widths]
+        t_loop = time.perf_counter() - t
+        t = time.perf_counter()
+        prev, cont = None, []
+        for w in widths:
+            prev = js.solve(with_width(scene, w), init=prev, throw=False)
+            cont.append(prev)
+        t_cont = time.perf_counter() - t
+        dE = max(abs(float(sol.energy[i]) / float(loop[i].energy) - 1) for i in range(len(widths)) if ok[i] and loop[i].converged)
+        rows.append(f"| {name} | {args.count} | {int(ok.sum())} | {t_sweep:.2f} | {args.count / t_sweep:.1f} | "
+                    f"{t_loop:.2f} | {args.count / t_loop:.1f} | {t_cont:.2f} | {args.count / t_cont:.1f} | "
+                    f"{t_loop / t_sweep:.2f} | {t_cont / t_sweep:.2f} | {dE:.1e} |")
+        print(rows[-1], flush=True)
+    header = ["| example | widths | sweep converged | sweep (s) | sweep solves/s | loop (s) | loop solves/s | "
+              "loop, continued (s) | continued solves/s | sweep / loop | sweep / continued | max rel. energy difference |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    print("\n".join(header + rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
