@@ -165,7 +165,7 @@ def _plot_formats():
 
 
 def _solve(args) -> int:
-    from ._io import MIN_SAMPLES, load_scene, write_result
+    from ._io import MIN_SAMPLES, write_result
     from ._scene import InvalidSceneError
     from ._solve import solve
 
@@ -185,16 +185,10 @@ def _solve(args) -> int:
         if ext not in formats:
             return _bad(f"--plot {args.plot}: unknown image format '.{ext}'; use one of "
                         f"{', '.join('.' + f for f in sorted(formats))}")
-    try:
-        scene, options = load_scene(args.scene)
-    except FileNotFoundError:
-        return _bad(f"scene file {args.scene} not found")
-    except IsADirectoryError:
-        return _bad(f"scene file {args.scene} is a directory")
-    except (InvalidSceneError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        return _bad(e)
-    except OSError as e:
-        return _bad(f"cannot read scene file {args.scene}: {e.strerror or e}")
+    loaded, err = _load(args.scene)
+    if err:
+        return _bad(err)
+    scene, options = loaded
     if args.method:
         options["method"] = args.method
     try:
@@ -255,6 +249,18 @@ def _outputs_ok(args, pairs):
     return None
 
 
+def _scene_and_outputs(args, outputs):
+    """(scene, options, None) when every output path is writable and the scene file loads;
+    otherwise (None, None, exit status) after printing the one-line error."""
+    problem = _outputs_ok(args, outputs)
+    if problem:
+        return None, None, _bad(problem)
+    loaded, err = _load(args.scene)
+    if err:
+        return None, None, _bad(err)
+    return (*loaded, None)
+
+
 def _parse_range(text):
     parts = text.split(":")
     if len(parts) != 3:
@@ -284,13 +290,9 @@ def _sweep(args) -> int:
     ext = os.path.splitext(args.out)[1].lower()
     if ext not in (".csv", ".json"):
         return _bad(f"--out {args.out}: the sweep table must be .csv or .json")
-    problem = _outputs_ok(args, [(args.out, "table"), (args.plot, "figure")])
-    if problem:
-        return _bad(problem)
-    loaded, err = _load(args.scene)
-    if err:
-        return _bad(err)
-    scene, options = loaded
+    scene, options, status = _scene_and_outputs(args, [(args.out, "table"), (args.plot, "figure")])
+    if status is not None:
+        return status
     widths = np.linspace(a, b, n)
     try:
         sol = sweep(scene, width=widths, **options)
@@ -356,13 +358,9 @@ def _path(args) -> int:
         return _bad(f"--steps must be at least 1, got {args.steps}")
     if args.animate and os.path.splitext(args.animate)[1].lower() != ".gif":
         return _bad(f"--animate {args.animate}: the animation is written as .gif")
-    problem = _outputs_ok(args, [(args.out, "path result"), (args.animate, "animation")])
-    if problem:
-        return _bad(problem)
-    loaded, err = _load(args.scene)
-    if err:
-        return _bad(err)
-    scene, options = loaded
+    scene, options, status = _scene_and_outputs(args, [(args.out, "path result"), (args.animate, "animation")])
+    if status is not None:
+        return status
     try:
         target = scene.end.moved(np.asarray(args.end_position) - np.asarray(scene.end.position),
                                  np.asarray(args.end_rotation))
