@@ -66,12 +66,19 @@ class Solution:
 
     Attributes:
       scene: the Scene that was solved.
-      energy: bending energy (units of the input: J for SI).
+      energy: bending energy (units of the input: J for SI), including the faint ruling
+        regularisation of the discrete functional (relative 1e-11 on the examples), so that the
+        reactions are its exact derivatives.
       result: a ``RESULTS`` code; ``reason`` gives the message.
       reactions: ``.start`` and ``.end``, each a Reaction (force, moment).
       stats: dict of diagnostics (see ``docs/solution.md``): iterations, continuation stages,
         constraint violations (dimensionless), regularity margin, Hessian condition number,
-        smallest Hessian eigenvalue, wall time.
+        smallest Hessian eigenvalue, stability (``stability_eigenvalue``, ``stable``,
+        ``singular``), wall time.
+      hessian, constraint_jacobian: the Hessian of the augmented Lagrangian in the free unknowns
+        and the clamp-constraint Jacobian at the solution (not differentiated).
+      Batched Solutions (from ``sweep`` or ``jax.vmap``) have a leading batch axis on every
+      array; ``solution[i]`` is member i.
     """
 
     scene: Scene
