@@ -92,3 +92,12 @@ def clamp_frame(tangent, width_direction):
 def frame_matrix(t, e):
     """The rotation [t, e, t x e] whose columns are a clamp's (or the Darboux) frame axes."""
     return jnp.stack([t, e, jnp.cross(t, e)], axis=1)
+
+
+def interpolate_pose(pa, ta, ea, pb, tb, eb, h):
+    """Clamp pose at h in [0, 1] between (pa, ta, ea) and (pb, tb, eb): the position linearly, the
+    frame along the rotation geodesic R(h) = exp(h log(R_b R_a^T)) R_a.  Returns (p, t, e)."""
+    Ra, Rb = frame_matrix(ta, ea), frame_matrix(tb, eb)
+    w = rotation_log(Rb @ Ra.T)
+    R = rotation_matrix(h * w) @ Ra
+    return (1 - h) * pa + h * pb, R[:, 0], R[:, 1]

@@ -134,20 +134,17 @@ def interpolate_poses(start: Clamp, end: Clamp, steps: int):
     frames along the rotation geodesic."""
     import jax.numpy as jnp
 
-    from ._geometry import clamp_frame, frame_matrix, rotation_log
+    from ._geometry import clamp_frame, interpolate_pose
 
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise InvalidSceneError(f"steps must be a positive integer, got {steps!r}")
     ta, ea, _ = clamp_frame(jnp.asarray(start.tangent, float), jnp.asarray(start.width_direction, float))
     tb, eb, _ = clamp_frame(jnp.asarray(end.tangent, float), jnp.asarray(end.width_direction, float))
-    Ra, Rb = frame_matrix(ta, ea), frame_matrix(tb, eb)
-    w = np.asarray(rotation_log(Rb @ Ra.T))
-    pa, pb = np.asarray(start.position, float), np.asarray(end.position, float)
+    pa, pb = jnp.asarray(start.position, float), jnp.asarray(end.position, float)
     out = []
     for k in range(1, steps + 1):
-        h = k / steps
-        c = Clamp(pa + h * (pb - pa), ta, ea).moved(None, h * w)
-        out.append(Clamp(np.asarray(c.position), np.asarray(c.tangent), np.asarray(c.width_direction)))
+        p, t, e = interpolate_pose(pa, ta, ea, pb, tb, eb, k / steps)
+        out.append(Clamp(np.asarray(p), np.asarray(t), np.asarray(e)))
     return out
 
 

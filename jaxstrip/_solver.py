@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ._geometry import frame_matrix, rotation_log, rotation_matrix
+from ._geometry import interpolate_pose
 from ._problem import Problem, SceneData
 
 __all__ = ["RESULTS", "MESSAGES", "SolverOptions", "Tolerances", "default_tolerances", "run_solver"]
@@ -498,14 +498,8 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
     R(h) = exp(h log(R_b R_a^T)) R_a."""
 
-    def pose(pa, ta, ea, pb, tb, eb):
-        Ra, Rb = frame_matrix(ta, ea), frame_matrix(tb, eb)
-        w = rotation_log(Rb @ Ra.T)
-        R = rotation_matrix(h * w) @ Ra
-        return (1 - h) * pa + h * pb, R[:, 0], R[:, 1]
-
-    p0, t0, e0 = pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0)
-    p1, t1, e1 = pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1)
+    p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
+    p1, t1, e1 = interpolate_pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1, h)
     return SceneData(b.wbar, b.kg0, p0, t0, e0, p1, t1, e1)
 
 
