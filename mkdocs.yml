@@ -19,6 +19,7 @@ nav:
       - The paper's examples: results.md
       - Convergence study: convergence.md
       - Speed benchmark: benchmark.md
+      - Work–precision against IPOPT: work_precision.md
       - Width sweeps: width_sweep.md
   - API reference: api.md
   - Dependencies: dependencies.md

@@ -71,7 +71,8 @@ _OPTION_KEYS = ("method", "tol", "constraints", "model", "discretisation")
 def _methods():
     from ._solve import CONSTRAINTS, METHODS
 
-    return METHODS, CONSTRAINTS
+    # Every constraint treatment of some method; solve() checks the method's own list.
+    return METHODS, tuple(dict.fromkeys(c for m in METHODS for c in CONSTRAINTS[m]))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -225,6 +225,10 @@ class Model:
     formulation: ``"darboux"`` (default) takes the normal curvature and the ruling angle as the
       unknowns and integrates the Darboux frame, so every state is developable, isometric and
       inextensible by construction and only the second clamp is a constraint (``_darboux.py``);
+      ``"planar"`` is the Darboux formulation restricted to planar states (d0 = 0, unknowns
+      kappa_n only, closed-form end conditions: exactly the Euler elastica, ``_planar.py``); it
+      needs a planar scene, and ``solve`` picks it by itself for concrete planar scenes when no
+      model is given;
       ``"local"`` takes the centre line and a width vector field as unknowns with the isometry
       conditions as weak constraints (``_problem.py``; planar scenes only: its weak
       developability constraint is not stable in 3D, see docs/status.md).
@@ -232,15 +236,15 @@ class Model:
 
     width_term: Literal["wunderlich", "sadowsky"] = "wunderlich"
     clamp_ruling: Literal["fixed", "free"] = "free"
-    formulation: Literal["darboux", "local"] = "darboux"
+    formulation: Literal["darboux", "planar", "local"] = "darboux"
 
     def __post_init__(self):
         if self.width_term not in ("wunderlich", "sadowsky"):
             raise InvalidSceneError(f"width_term must be 'wunderlich' or 'sadowsky', got {self.width_term!r}")
         if self.clamp_ruling not in ("fixed", "free"):
             raise InvalidSceneError(f"clamp_ruling must be 'fixed' or 'free', got {self.clamp_ruling!r}")
-        if self.formulation not in ("darboux", "local"):
-            raise InvalidSceneError(f"formulation must be 'darboux' or 'local', got {self.formulation!r}")
+        if self.formulation not in ("darboux", "planar", "local"):
+            raise InvalidSceneError(f"formulation must be 'darboux', 'planar' or 'local', got {self.formulation!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -112,10 +112,15 @@ class Solution:
     def stats(self) -> dict:
         out = {k: v for k, v in self.diagnostics.items()}
         out.update(method=self.meta.method, constraints=self.meta.constraints,
+                   formulation=self.meta.problem.formulation,
                    width_term=self.meta.problem.model.width_term,
                    clamp_ruling=self.meta.problem.model.clamp_ruling,
                    n_control=self.meta.problem.disc.n_control, degree=self.meta.problem.disc.degree,
                    n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged, reason=self.reason)
+        if "ipopt_status" in out and np.ndim(out["ipopt_status"]) == 0:
+            from ._ipopt import IPOPT_STATUS
+
+            out["ipopt_message"] = IPOPT_STATUS.get(int(out["ipopt_status"]), "unknown IPOPT status")
         return out
 
     def __len__(self):
@@ -242,7 +247,7 @@ def _darboux_eval(sol: Solution, n: int):
 def _sample(sol: Solution, n: int):
     problem = sol.meta.problem
     L = sol.scene.strip.length
-    if problem.formulation == "darboux":
+    if problem.formulation in ("darboux", "planar"):
         s, ev = _darboux_eval(sol, n)
         return s * L, sol.scene.start.position + L * ev["position"], ev["director"]
     u, s = _uniform_parameters(problem, sol.control, n)
@@ -260,7 +265,7 @@ def _fields(sol: Solution, n: int):
     L = sol.scene.strip.length
     data = scene_data(sol.scene)
     B = sol.scene.strip.bending_stiffness
-    if problem.formulation == "darboux":
+    if problem.formulation in ("darboux", "planar"):
         s, ev = _darboux_eval(sol, n)
         out = dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
                    energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"],

@@ -13,6 +13,7 @@ from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import rotation_matrix
 from ._darboux import DarbouxProblem, make_darboux_problem
+from ._planar import is_planar, make_planar_problem
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
@@ -21,8 +22,9 @@ from ._solver import RESULTS, SolverOptions, default_tolerances
 
 __all__ = ["solve"]
 
-METHODS = ("newton", "lbfgs")
-CONSTRAINTS = ("augmented_lagrangian", "penalty")
+METHODS = ("newton", "lbfgs", "ipopt")
+CONSTRAINTS = {"newton": ("augmented_lagrangian", "penalty"), "lbfgs": ("augmented_lagrangian", "penalty"),
+               "ipopt": ("exact", "penalty")}
 
 
 def _is_traced(*trees):
@@ -54,6 +56,8 @@ def make_any_problem(disc: Discretisation, model: Model):
     """The discrete problem of a model's formulation (cached per settings)."""
     if model.formulation == "darboux":
         return make_darboux_problem(disc, model)
+    if model.formulation == "planar":
+        return make_planar_problem(disc, model)
     return make_problem(disc, model)
 
 
@@ -122,6 +126,24 @@ def _diagnostics(problem, z, data, lam, mu, H, C):
     )
 
 
+def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length):
+    """Energy, reactions and diagnostics of a solver's end point (shared by every method)."""
+    sg = jax.lax.stop_gradient
+    diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C))
+    energy = problem.energy(z, data)
+    ok = (result == 0)
+    result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
+    result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
+    (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
+    scale_e = bending_stiffness / length
+    reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
+                          Reaction(f1 * scale_e / length, m1 * scale_e))
+    keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
+    worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
+    diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst)
+    return (problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag, sg(H), sg(C))
+
+
 @functools.lru_cache(maxsize=None)
 def _compiled(problem: Problem, opts: SolverOptions):
     """The jitted solve for one discretisation, model and method (cached)."""
@@ -130,45 +152,90 @@ def _compiled(problem: Problem, opts: SolverOptions):
         # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
         stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step)
-        z, lam, mu, result = stage.z, stage.lam, stage.mu, stage.result
-        sg = jax.lax.stop_gradient
-        diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(stage.hessian), sg(stage.jacobian))
-        energy = problem.energy(z, data)
-        ok = (result == 0)
-        result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
-        result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
-        (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
-        scale_e = bending_stiffness / length
-        reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
-                              Reaction(f1 * scale_e / length, m1 * scale_e))
-        keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
-        worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
-        diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst)
-        return (problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag,
-                sg(stage.hessian), sg(stage.jacobian))
+        return _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, stage.hessian,
+                       stage.jacobian, steps, stages, bending_stiffness, length)
 
     return jax.jit(run)
 
 
+@functools.lru_cache(maxsize=None)
+def _compiled_ipopt_finish(problem: Problem):
+    """Jitted post-processing of an IPOPT end point: the Hessian of the Lagrangian (of the
+    penalised objective for the penalty variant) and the constraint Jacobian, then ``_finish``."""
+
+    def run(z, lam, mu, result, data, steps, bending_stiffness, length):
+        H, C = problem.hessian_and_jacobian(z, data, lam, mu)
+        return _finish(problem, z, lam, mu, result, data, H, C, steps, jnp.asarray(0),
+                       bending_stiffness, length)
+
+    return jax.jit(run)
+
+
+def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, options):
+    from ._ipopt import solve_ipopt, start_vector
+
+    x0 = start_vector(problem, data, None if init is None else init.control)
+    mu = (1.0 / float(tol)) if penalty is None else float(penalty)
+    z, lam, mu, result, info = solve_ipopt(problem, data, x0, constraints, float(tol), mu, options=options)
+    out = _compiled_ipopt_finish(problem)(z, lam, mu, jnp.asarray(result), data, jnp.asarray(info["iterations"]),
+                                          scene.strip.bending_stiffness, L)
+    control, lam, mu, result, energy, reactions, diag, H, C = out
+    diag = dict(diag, solve_time_s=info["solve_time_s"], ipopt_status=jnp.asarray(info["ipopt_status"]),
+                function_evaluations=jnp.asarray(info["evaluations"]), penalty_weight=mu)
+    return control, lam, mu, result, energy, reactions, diag, H, C
+
+
+# The set-up of a solve, compiled: run eagerly, its few dozen small array operations (the clamp
+# frames, the start state's grid of uniform states) would cost more than the planar solve itself.
+_scene_data = jax.jit(scene_data)
+_tolerances = jax.jit(default_tolerances)
+
+
+@functools.lru_cache(maxsize=None)
+def _default_start(problem):
+    """Jitted: the start state of the continuation (unknowns, and the clamp poses it has)."""
+
+    def start(data):
+        control, (p1, t1, e1) = problem.initial_state(data)
+        data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
+        return problem.compress(control, data0), data0
+
+    return jax.jit(start)
+
+
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
           model: Model | None = None, discretisation: Discretisation | None = None,
-          constraints: str = "augmented_lagrangian", tol=1e-10, throw: bool = True) -> Solution:
+          constraints: str | None = None, tol=1e-10, penalty=None, ipopt_options: dict | None = None,
+          throw: bool = True) -> Solution:
     """Static equilibrium of a clamped developable strip.
 
     Args:
       scene: the strip and its two clamps.
-      method: ``"newton"`` (exact Hessian, default) or ``"lbfgs"`` (optax L-BFGS on the same
-        functional).
+      method: ``"newton"`` (exact Hessian, default), ``"lbfgs"`` (optax L-BFGS on the same
+        functional) or ``"ipopt"`` (IPOPT through cyipopt on the same functional, the paper's
+        solver: a host-side cross-check that cannot be jitted, vmapped or differentiated; needs
+        the ``[ipopt]`` extra; see ``_ipopt.py`` for its variants).
       init: a previous Solution with the same model and discretisation to start from (its clamp
         poses are continued to this scene's).  By default the solve starts from the unstressed
         flat strip at the start clamp and continues the end clamp to its pose, which selects the
         branch connected to the unstressed strip.
-      model: width term (Wunderlich or Sadowsky) and the ruling condition at the clamps.
+      model: width term (Wunderlich or Sadowsky), the ruling condition at the clamps and the
+        formulation.  By default (None) a concrete planar scene solved with ``method="newton"``
+        uses the planar reduction (``Model(formulation="planar")``: exactly the elastica, about
+        100 times cheaper), every other scene the full model ``Model()``; with ``init`` the
+        model of ``init``.  ``stats["formulation"]`` says which was used.
       discretisation: B-spline control values per field, degree, Gauss points per span.
-      constraints: ``"augmented_lagrangian"`` (default; primal-dual Newton on the KKT system) or
-        ``"penalty"`` (the paper's rising penalty weights).
+      constraints: for newton and lbfgs ``"augmented_lagrangian"`` (default; for newton the
+        primal-dual Newton method on the KKT system) or ``"penalty"`` (the paper's rising penalty
+        weights); for ipopt ``"exact"`` (default; the constraints are IPOPT equality constraints)
+        or ``"penalty"`` (the paper's: the isometry conditions of
+        ``Model(formulation="local")`` as one fixed penalty weight in the objective).
       tol: tolerance on the gradient (relative to the energy scale B / L) and on the averaged
         constraint residuals (dimensionless); may be an array.
+      penalty: the fixed penalty weight of ``method="ipopt", constraints="penalty"``
+        (default 1 / tol: the penalty's error in the energy is of order 1 / penalty).
+      ipopt_options: extra IPOPT options for ``method="ipopt"`` (for example ``{"max_iter": 500}``
+        or ``{"mu_strategy": "adaptive"}``), passed to IPOPT unchanged.
       throw: raise SolveError when the solve fails (only outside jit / vmap; under
         transformations check ``Solution.converged``).
 
@@ -179,30 +246,71 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
     if method not in METHODS:
         raise InvalidSceneError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if constraints not in CONSTRAINTS:
-        raise InvalidSceneError(f"unknown constraints {constraints!r}; choose one of {', '.join(CONSTRAINTS)}")
-    model = model or Model()
+    if constraints is None:
+        constraints = CONSTRAINTS[method][0]
+    if constraints not in CONSTRAINTS[method]:
+        raise InvalidSceneError(f"unknown constraints {constraints!r} for method={method!r}; "
+                                f"choose one of {', '.join(CONSTRAINTS[method])}")
+    if init is not None and not isinstance(init, Solution):
+        raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
+    data = _scene_data(scene)
+    concrete = not _is_traced(scene, tol)
+    if model is None:
+        # No more model than the scene needs: a concrete planar scene solved with the default
+        # method is exactly the elastica (_planar.py).  Traced scenes keep the full model, so that
+        # derivatives in out-of-plane directions are those of the full model.
+        if init is not None:
+            model = init.meta.problem.model
+            if model.formulation == "planar" and not (concrete and is_planar(data)):
+                # A planar equilibrium is a state of the full model too (d0 = 0): warm-start the
+                # full model from it when the scene leaves the plane or is traced.
+                model = Model(width_term=model.width_term)
+        elif method == "newton" and constraints == "augmented_lagrangian" and concrete and is_planar(data):
+            model = Model(formulation="planar")
+        else:
+            model = Model()
+    if model.formulation == "planar" and concrete and not is_planar(data):
+        raise InvalidSceneError(
+            "the planar reduction needs a planar scene (both clamps in the start clamp's bending plane, "
+            "equal width directions, reference_curvature 0); use model=jaxstrip.Model() for this scene"
+            + (" and a Solution of the full model as init" if init is not None else ""))
     discretisation = discretisation or Discretisation()
     problem = make_any_problem(discretisation, model)
-    opts = SolverOptions(method=method, constraints=constraints)
-    data = scene_data(scene)
     L = jnp.asarray(scene.strip.length, float)
-    if init is None:
-        control, (p1, t1, e1) = problem.initial_state(data)
-        data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
-        lam0 = jnp.zeros(problem.n_constraints)
-        first_step = opts.first_step
-    else:
-        if not isinstance(init, Solution):
-            raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
-        if init.meta.problem is not problem:
+    if init is not None:
+        from_planar = (init.meta.problem.formulation == "planar" and isinstance(problem, DarbouxProblem)
+                       and problem.formulation == "darboux" and model.clamp_ruling == "free"
+                       and init.meta.problem.disc == problem.disc)
+        if init.meta.problem is not problem and not from_planar:
             raise InvalidSceneError(
                 "init was solved with another model or discretisation; pass the same model= and "
                 "discretisation= as for init"
             )
+    if method == "ipopt":
+        if _is_traced(scene, init, tol, penalty):
+            raise InvalidSceneError(
+                "method='ipopt' runs on the host through cyipopt and cannot be jit-compiled, vmapped "
+                "or differentiated; use method='newton' inside jax transformations")
+        if penalty is not None and constraints != "penalty":
+            raise InvalidSceneError("penalty= is the weight of constraints='penalty'; drop it or set constraints='penalty'")
+        out = _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, ipopt_options)
+        sol = Solution(scene, *out[:7], _Meta(problem, method, constraints), *out[7:])
+        if throw and not sol.converged:
+            raise SolveError(f"solve failed: {sol.reason} (IPOPT: {sol.stats['ipopt_message']})")
+        return sol
+    if ipopt_options is not None:
+        raise InvalidSceneError("ipopt_options= applies to method='ipopt' only")
+    if penalty is not None:
+        raise InvalidSceneError("penalty= applies to method='ipopt' only (newton and lbfgs raise their weights on a schedule)")
+    opts = SolverOptions(method=method, constraints=constraints)
+    if init is None:
+        z0, data0 = _default_start(problem)(data)
+        lam0 = jnp.zeros(problem.n_constraints)
+        first_step = opts.first_step
+    else:
         shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
         ratio = jnp.asarray(init.scene.strip.length, float) / L
-        old = scene_data(init.scene)
+        old = _scene_data(init.scene)
         if isinstance(problem, DarbouxProblem):
             # Intrinsic unknowns: the old dimensionless shape, placed at the new start.
             control = init.control
@@ -211,10 +319,11 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
             G0, E, d0 = init.control
             control = (shift[None] + ratio * G0, E, d0)
             data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
-        lam0 = init.multipliers
+        # The planar reduction's three multipliers do not carry over to the six end conditions.
+        lam0 = jnp.zeros(problem.n_constraints) if from_planar else init.multipliers
         first_step = 1.0
-    z0 = problem.compress(control, data0)
-    tols = default_tolerances(tol)
+        z0 = problem.compress(control, data0)
+    tols = _tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()
     control, lam, mu, result, energy, reactions, diag, H, C = _compiled(problem, opts)(

@@ -40,6 +40,7 @@ class RESULTS(enum.IntEnum):
     regularity_violated = 4
     line_search_failed = 5
     continuation_failed = 6
+    ipopt_failed = 7
 
 
 MESSAGES = {
@@ -67,6 +68,10 @@ MESSAGES = {
     RESULTS.continuation_failed: (
         "the continuation step shrank below its minimum without converging: the clamp poses may "
         "be unreachable or pass through a fold; try more control points or a path of poses"
+    ),
+    RESULTS.ipopt_failed: (
+        "IPOPT stopped without reaching the tolerance (stats['ipopt_message'] says why); loosen "
+        "the tolerance, lower the penalty weight, or cross-check with method='newton'"
     ),
 }
 

@@ -1,6 +1,6 @@
 """Command line.
 
-    jaxstrip solve SCENE.toml --out RESULT.json [--plot FIG.png] [--method newton|lbfgs]
+    jaxstrip solve SCENE.toml --out RESULT.json [--plot FIG.png] [--method newton|lbfgs|ipopt]
     jaxstrip sweep SCENE.toml --width START:STOP:COUNT --out SWEEP.csv [--plot FIG.png]
     jaxstrip path SCENE.toml --end-position X Y Z [--end-rotation RX RY RZ] --steps N
                   --out PATH.json [--animate OUT.gif]
@@ -93,8 +93,9 @@ def _parser():
     s.add_argument("scene", metavar="SCENE.toml", help="scene file (TOML)")
     s.add_argument("--out", required=True, metavar="RESULT.json", help="result file to write (JSON)")
     s.add_argument("--plot", metavar="FIG.png", help="also draw the solved strip to this image file")
-    s.add_argument("--method", choices=("newton", "lbfgs"),
-                   help="minimiser (overrides [solver] method; default newton)")
+    s.add_argument("--method", choices=("newton", "lbfgs", "ipopt"),
+                   help="minimiser (overrides [solver] method; default newton; ipopt needs the "
+                        "[ipopt] extra and is a cross-check)")
     s.add_argument("--samples", type=int, default=101, metavar="N",
                    help="arc-length samples in RESULT.json (>= 101, default 101)")
 
@@ -193,7 +194,7 @@ def _solve(args) -> int:
         options["method"] = args.method
     try:
         sol = solve(scene, throw=False, **options)
-    except InvalidSceneError as e:
+    except (InvalidSceneError, ImportError) as e:  # ImportError: --method ipopt without cyipopt
         return _bad(e)
     try:
         write_result(sol, args.out, n_samples=args.samples)

@@ -204,7 +204,7 @@ def test_fixed_clamp_rulings():
     fixed = js.Model(clamp_ruling="fixed")
     scene = examples.planar()
     B = float(scene.strip.bending_stiffness)
-    free_sol = js.solve(scene)
+    free_sol = js.solve(scene, model=js.Model())  # the full model both times (not the planar reduction)
     fixed_sol = js.solve(scene, model=fixed)
     assert abs(float(fixed_sol.energy) - float(free_sol.energy)) < 1e-10 * float(free_sol.energy)
     helix, _ = _helix_scene(2.0, 0.5)

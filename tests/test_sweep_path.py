@@ -88,7 +88,7 @@ def test_sweep_shards_over_four_cpu_devices():
         sol = js.sweep(scene, width=widths)
         assert len(sol.energy.sharding.device_set) == 4, sol.energy.sharding
         one = js.solve(js.Scene(js.Strip(1.0, widths[5], scene.strip.thickness, scene.strip.youngs_modulus,
-                                         scene.strip.poisson_ratio), scene.start, scene.end))
+                                         scene.strip.poisson_ratio), scene.start, scene.end), model=js.Model())
         assert abs(float(sol.energy[5]) / float(one.energy) - 1) < 1e-12
         print("ok", np.asarray(sol.converged).all())
     """)

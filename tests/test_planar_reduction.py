@@ -1,0 +1,74 @@
+"""The planar reduction (``Model(formulation="planar")``): exactly the elastica, the same
+equilibria as the full model, picked automatically only where it is valid."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip import examples
+from jaxstrip.reference import clamped_elastica
+
+from conftest import bending_stiffness, planar_end
+
+
+def test_planar_example_is_solved_by_the_reduction_to_1e_10(planar_scene, planar_solution):
+    ref = clamped_elastica(0.7, 0.0, math.pi / 4, guess=(-0.7, -4 * math.pi**2, 0.0), steps=20)
+    assert planar_solution.stats["formulation"] == "planar"
+    B = bending_stiffness(planar_scene)
+    assert abs(float(planar_solution.energy) / B / ref.energy - 1.0) <= 1e-10
+    F = np.asarray(planar_solution.reactions.end.force) / B
+    assert np.max(np.abs(F - np.array([ref.force[0], 0.0, ref.force[1]]))) <= 1e-8 * np.linalg.norm(ref.force)
+    _, x, d = planar_solution.sample(101)
+    assert np.max(np.abs(x[:, 1])) == 0.0 and np.max(np.abs(d - np.array([0.0, 1.0, 0.0]))) < 1e-12
+
+
+def test_reduction_and_full_model_give_the_same_equilibrium(planar_solution, planar_scene):
+    full = js.solve(planar_scene, model=js.Model())
+    assert full.stats["formulation"] == "darboux"
+    # The same spline space of kappa_n; they differ by the full model's Magnus integration error.
+    assert abs(float(full.energy) / float(planar_solution.energy) - 1.0) < 1e-9
+    _, xa, _ = full.sample(101)
+    _, xb, _ = planar_solution.sample(101)
+    assert np.max(np.abs(xa - xb)) < 1e-9
+
+
+def test_reduction_is_chosen_only_where_valid(planar_solution):
+    spatial = examples.spatial()
+    with pytest.raises(js.InvalidSceneError, match="planar reduction needs a planar scene"):
+        js.solve(spatial, model=js.Model(formulation="planar"))
+    # A planar equilibrium warm-starts the full model when the scene leaves the plane (d0 = 0 is
+    # a state of the full model), and the result is the full model's equilibrium.
+    moved = js.Scene(planar_solution.scene.strip, planar_solution.scene.start,
+                     planar_solution.scene.end.moved(translation=[0.0, 0.02, 0.0]))
+    warm = js.solve(moved, init=planar_solution)
+    cold = js.solve(moved)
+    assert warm.stats["formulation"] == "darboux" == cold.stats["formulation"]
+    assert abs(float(warm.energy) / float(cold.energy) - 1.0) < 1e-10
+    # A curved band (reference curvature) is never planar, even with all clamps in one plane.
+    from jaxstrip._planar import is_planar
+    from jaxstrip._solution import scene_data
+
+    band = examples.planar()
+    band = js.Scene(js.Strip(1.0, 0.1, 1e-4, 4e9, 0.38, reference_curvature=0.1), band.start, band.end)
+    assert is_planar(scene_data(examples.planar())) and not is_planar(scene_data(band))
+    assert not is_planar(scene_data(spatial))
+
+
+def test_traced_planar_scene_uses_the_full_model():
+    """Under jit the scene is not concrete: the full model (whose derivatives cover out-of-plane
+    directions) is used, and it gives the same energy."""
+    scene = planar_end((0.8, 0.1), 0.5)
+
+    @jax.jit
+    def energy(x):
+        end = js.Clamp(jnp.array([0.0, 0.0, 0.1]) + x * jnp.array([1.0, 0.0, 0.0]), scene.end.tangent,
+                       scene.end.width_direction)
+        return js.solve(js.Scene(scene.strip, scene.start, end), throw=False).energy
+
+    reduced = js.solve(scene)
+    assert reduced.stats["formulation"] == "planar"
+    assert abs(float(energy(0.8)) / float(reduced.energy) - 1.0) < 1e-9
