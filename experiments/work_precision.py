@@ -129,7 +129,10 @@ def main(argv=None):
                 ok = sol.converged
                 points.setdefault(name, []).append(dict(method=method, n=n, tol=tol, mu=mu, ok=ok, wall=wall,
                                                         err=err, viol=viol, cond=cond, it=it, sol=sol))
-                why = "yes" if ok else "no: " + str(st.get("ipopt_message", sol.reason))[:40]
+                # IPOPT's own message when IPOPT stopped early; jaxstrip's reason when the end
+                # point failed its checks (for example an edge of regression inside the strip).
+                failed_ipopt = int(st.get("ipopt_status", 0)) != 0
+                why = "yes" if ok else "no: " + str(st["ipopt_message"] if failed_ipopt else sol.reason)[:40]
                 wall_s = f"{1e3 * wall:.1f}" if wall is not None else "—"
                 mu_s = "" if mu is None else f"{mu:.0e}"
                 print(f"| {name} | {method} | {n} | {tol:.0e} | {mu_s} | {why} | "
