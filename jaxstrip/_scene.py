@@ -22,6 +22,10 @@ from ._geometry import rotation_matrix
 __all__ = ["Strip", "Clamp", "Scene", "Model", "Discretisation", "InvalidSceneError"]
 
 
+# Clamps closer than (1 - TAUT_TOLERANCE) L: a strip that is (nearly) pulled taut is refused.
+TAUT_TOLERANCE = 1e-9
+
+
 class InvalidSceneError(ValueError):
     """A scene that cannot describe a physical strip; the message says what to change."""
 
@@ -205,6 +209,14 @@ class Scene:
             if d > L * (1.0 + 1e-12):
                 raise InvalidSceneError(
                     f"clamps are {d:.6g} apart but the strip is only {L:.6g} long; move them closer"
+                )
+            if d >= L * (1.0 - TAUT_TOLERANCE):
+                # An inextensible strip one length long between points one length apart can only
+                # be the straight segment: with other tangents there is no admissible strip, and
+                # with tangents along the chord the tension is undetermined (any tension balances).
+                raise InvalidSceneError(
+                    f"clamps are {d:.6g} apart and the strip is {L:.6g} long: it would be pulled taut "
+                    "(only the straight segment fits, with an undetermined tension); move the clamps closer"
                 )
 
 

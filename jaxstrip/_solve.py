@@ -206,7 +206,7 @@ def _default_start(problem):
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
           model: Model | None = None, discretisation: Discretisation | None = None,
           constraints: str | None = None, tol=1e-10, penalty=None, ipopt_options: dict | None = None,
-          throw: bool = True) -> Solution:
+          stationary: bool = False, throw: bool = True) -> Solution:
     """Static equilibrium of a clamped developable strip.
 
     Args:
@@ -236,6 +236,10 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         (default 1 / tol: the penalty's error in the energy is of order 1 / penalty).
       ipopt_options: extra IPOPT options for ``method="ipopt"`` (for example ``{"max_iter": 500}``
         or ``{"mu_strategy": "adaptive"}``), passed to IPOPT unchanged.
+      stationary: converge to the equilibrium near the start (``init``) whether it is stable or
+        not: Newton's method on the KKT conditions without the minimiser's descent safeguards
+        (default False: the solver minimises and leaves saddles).  ``stats["stable"]`` then says
+        which kind was found.  Newton with the default constraints only.
       throw: raise SolveError when the solve fails (only outside jit / vmap; under
         transformations check ``Solution.converged``).
 
@@ -251,6 +255,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     if constraints not in CONSTRAINTS[method]:
         raise InvalidSceneError(f"unknown constraints {constraints!r} for method={method!r}; "
                                 f"choose one of {', '.join(CONSTRAINTS[method])}")
+    if stationary and (method != "newton" or constraints != "augmented_lagrangian"):
+        raise InvalidSceneError("stationary=True needs method='newton' with the default constraints")
     if init is not None and not isinstance(init, Solution):
         raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
     data = _scene_data(scene)
@@ -302,7 +308,7 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise InvalidSceneError("ipopt_options= applies to method='ipopt' only")
     if penalty is not None:
         raise InvalidSceneError("penalty= applies to method='ipopt' only (newton and lbfgs raise their weights on a schedule)")
-    opts = SolverOptions(method=method, constraints=constraints)
+    opts = SolverOptions(method=method, constraints=constraints, stationary=bool(stationary))
     if init is None:
         z0, data0 = _default_start(problem)(data)
         lam0 = jnp.zeros(problem.n_constraints)

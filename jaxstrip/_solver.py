@@ -91,6 +91,9 @@ class SolverOptions:
     min_step: float = 1.0 / 256.0
     max_correction: float = 0.1  # largest change of any unknown (units of L) from predictor to corrector
     predictor: bool = True  # tangent predictor between continuation stages
+    # Newton on the KKT conditions without descent safeguards: converges to the equilibrium near
+    # the start whether it is stable or not (``solve(..., stationary=True)``).
+    stationary: bool = False
 
 
 
@@ -384,6 +387,64 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
     return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
 
 
+def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
+    """Newton's method on the KKT conditions  grad Phi(z, lam) = 0,  c(z) = 0  (Phi at mu = 0, the
+    Lagrangian), with backtracking on the squared residual: it converges to the stationary point
+    near the start, a minimum or a saddle alike (the minimiser's shifted Cholesky factor and its
+    negative-curvature step lead away from saddles on purpose).  Same outputs as
+    ``kkt_newton_minimise``; the Hessian returned is the Lagrangian's."""
+    m = problem.constraint_weights()
+    grad = jax.grad(problem.objective)
+
+    def residual(z, lam):
+        g = grad(z, data, lam, 0.0)
+        c = problem.constraints(z, data)
+        r = jnp.dot(g, g) + jnp.dot(m * c, m * c)
+        return g, c, jnp.where(jnp.isfinite(r), r, jnp.inf)
+
+    def cond(s):
+        return (s.result == -1) & (s.steps < max_steps)
+
+    def body(s):
+        z, lam = s.z, s.lam
+        g, c, r0 = residual(z, lam)
+        H, C = problem.hessian_and_jacobian(z, data, lam, 0.0)
+        f0 = problem.energy(z, data)
+        gnorm, cmax = jnp.max(jnp.abs(g)), jnp.max(jnp.abs(c))
+        done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
+        CM = C * m[:, None]
+        nz, nc = H.shape[0], C.shape[0]
+        K = jnp.block([[H, CM.T], [CM, jnp.zeros((nc, nc), H.dtype)]])
+        step = -jnp.linalg.solve(K, jnp.concatenate([g, m * c]))
+        dz, dlam = step[:nz], step[nz:]
+
+        def ls_cond(cc):
+            a, ra, k = cc
+            return (ra > (1.0 - 1e-4 * a) * r0) & (k < 40)
+
+        def ls_body(cc):
+            a, _, k = cc
+            a = 0.5 * a
+            return a, residual(z + a * dz, lam + a * dlam)[2], k + 1
+
+        a, ra, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), residual(z + dz, lam + dlam)[2], jnp.asarray(0)))
+        ls_ok = (ra <= (1.0 - 1e-4 * a) * r0) & jnp.all(jnp.isfinite(step))
+        finite = jnp.isfinite(r0)
+        advance = ~done & ls_ok & finite
+        result = jnp.where(done, 0, jnp.where(~finite, int(RESULTS.nonfinite),
+                                              jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))))
+        factor, delta = factorise(H, jnp.asarray(problem.groups))
+        return _KKT(jnp.where(advance, z + a * dz, z), jnp.where(advance, lam + a * dlam, lam),
+                    s.steps + (~done).astype(int), result, gnorm, cmax, H, factor, C, delta > 0)
+
+    N = z.shape[0]
+    zeros = jnp.zeros((N, N), z.dtype)
+    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
+              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((m.shape[0], N), z.dtype), jnp.asarray(False))
+    s = jax.lax.while_loop(cond, body, s0)
+    return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
+
+
 def lbfgs_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
     """optax L-BFGS (zoom line search) on the same augmented Lagrangian."""
     phi = lambda z: problem.objective(z, data, lam, mu)
@@ -457,7 +518,10 @@ def kkt_solve(factor, C, m, g, c):
 
 def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data, gtol, ctol, mu_max) -> Stage:
     if opts.method == "newton" and opts.constraints == "augmented_lagrangian":
-        r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton)
+        if opts.stationary:
+            r = kkt_root(problem, z, lam, data, gtol, ctol, opts.max_newton)
+        else:
+            r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton)
         return Stage(r.z, r.lam, mu, r.result, r.steps, r.hessian, r.factor, r.jacobian)
 
     # Multiplier (or penalty) updates around an unconstrained inner minimiser.

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
-__all__ = ["Elastica", "clamped_elastica"]
+__all__ = ["Elastica", "clamped_elastica", "elastica_second_variation"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,3 +77,32 @@ def clamped_elastica(end_x, end_z, end_angle, guess=(0.0, 0.0, 0.0), steps=100):
     end = _shoot(k0, fx, fz).y[:, -1]
     return Elastica(energy=float(end[4]), force=np.array([fx, fz]), moment=float(end[1]),
                     s=s, x=x, z=z, theta=th, start_curvature=float(k0))
+
+
+def elastica_second_variation(el: Elastica, n: int = 2000, count: int = 3):
+    """Smallest eigenvalues of the second variation of a clamped elastica (stability reference).
+
+    With E = (1/2) int theta'^2 and the end conditions int cos(theta) = X, int sin(theta) = Z
+    enforced by multipliers (lambda_x, lambda_z) = -(fx, fz), the second variation along an angle
+    perturbation eta(s) is
+
+        Q(eta) = int eta'^2 + (fx cos(theta) + fz sin(theta)) eta^2 ds,
+
+    on eta(0) = eta(1) = 0 (clamped angles) with int eta sin(theta) = int eta cos(theta) = 0 (fixed
+    end position).  The equilibrium is stable when Q > 0 on that space.  Q is discretised by
+    second-order finite differences on n intervals (theta from a fresh shooting on that grid),
+    restricted to the constraints with an orthonormal null-space basis, and its eigenvalues
+    (with respect to the L2 product) are returned, ascending.
+    """
+    s = np.linspace(0.0, 1.0, n + 1)
+    fx, fz = el.force
+    theta = _shoot(el.start_curvature, fx, fz, s).y[0]
+    h = 1.0 / n
+    th = theta[1:-1]
+    q = fx * np.cos(th) + fz * np.sin(th)
+    m = n - 1
+    A = (np.diag(np.full(m, 2.0)) - np.diag(np.ones(m - 1), 1) - np.diag(np.ones(m - 1), -1)) / h**2 + np.diag(q)
+    B = np.stack([np.sin(th), np.cos(th)])
+    _, _, Vt = np.linalg.svd(B, full_matrices=True)
+    Z = Vt[2:].T
+    return np.linalg.eigvalsh(Z.T @ A @ Z)[:count]
