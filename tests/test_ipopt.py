@@ -87,6 +87,7 @@ def test_darboux_ipopt_agrees_with_newton_in_3d(name):
     assert np.max(np.abs(xa - xb)) <= 1e-8 * L and np.max(np.abs(da - db)) <= 1e-7
 
 
+@pytest.mark.slow  # two extra compilations per discretisation and about 30 s of IPOPT per example
 @pytest.mark.parametrize("name", ["spatial", "curved"])
 def test_local_ipopt_converges_to_the_darboux_equilibrium_in_3d(name):
     """The local formulation (weak isometry constraints as IPOPT equality constraints) is another
@@ -153,6 +154,7 @@ def test_cli_method_ipopt(tmp_path):
     assert abs(res["energy"] / float(js.solve(examples.planar()).energy) - 1.0) < 1e-9
 
 
+@pytest.mark.slow  # the L-BFGS solver's own compilation and 28,000 iterations on the curved band
 def test_lbfgs_agrees_with_the_exact_elastica_and_with_newton(planar_scene, elastica):
     """The second method on the same functional: L-BFGS (optax) reaches the exact elastica and
     the Newton equilibrium of the curved band, within the tolerance it is given (1e-8)."""

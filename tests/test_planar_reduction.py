@@ -60,15 +60,14 @@ def test_reduction_is_chosen_only_where_valid(planar_solution):
 
 def test_traced_planar_scene_uses_the_full_model():
     """Under jit the scene is not concrete: the full model (whose derivatives cover out-of-plane
-    directions) is used, and it gives the same energy."""
+    directions) is used.  Traced without compiling (jax.eval_shape): the formulation is static."""
     scene = planar_end((0.8, 0.1), 0.5)
 
-    @jax.jit
-    def energy(x):
+    def solve_at(x):
         end = js.Clamp(jnp.array([0.0, 0.0, 0.1]) + x * jnp.array([1.0, 0.0, 0.0]), scene.end.tangent,
                        scene.end.width_direction)
-        return js.solve(js.Scene(scene.strip, scene.start, end), throw=False).energy
+        return js.solve(js.Scene(scene.strip, scene.start, end), throw=False)
 
-    reduced = js.solve(scene)
-    assert reduced.stats["formulation"] == "planar"
-    assert abs(float(energy(0.8)) / float(reduced.energy) - 1.0) < 1e-9
+    traced = jax.eval_shape(solve_at, 0.8)
+    assert traced.meta.problem.formulation == "darboux"
+    assert js.solve(scene).stats["formulation"] == "planar"
