@@ -5,7 +5,11 @@ conditions as constraints and exact derivatives from automatic differentiation. 
 the same with jitted value, gradient, constraint Jacobian and Hessian of the Lagrangian (dense:
 the functionals here have at most a few hundred unknowns, and IPOPT's MUMPS factorises the
 dense lower triangle it is given), so that jaxstrip's own solvers can be measured against it on
-identical discrete problems.  IPOPT's Lagrangian is  sigma f + lambda . g,  its stationarity
+identical discrete problems.  Why dense: the Darboux Hessian is dense (the end conditions couple
+every unknown); the local formulation's is banded, but every point couples 7 fields times
+p + 1 control values on each side, so its band (7 (2p + 1) = 77 columns at degree 5) is more than
+half of its size at the discretisations compared here (140 unknowns at n = 20): a sparse
+structure would save less than half the entries and nothing measurable.  IPOPT's Lagrangian is  sigma f + lambda . g,  its stationarity
 grad f + J^T lambda = 0.
 
 Variants (``js.solve(scene, method="ipopt", model=..., constraints=...)``):
