@@ -222,7 +222,7 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
       model: width term (Wunderlich or Sadowsky), the ruling condition at the clamps and the
         formulation.  By default (None) a concrete planar scene solved with ``method="newton"``
         uses the planar reduction (``Model(formulation="planar")``: exactly the elastica, about
-        100 times cheaper), every other scene the full model ``Model()``; with ``init`` the
+        20 times faster), every other scene the full model ``Model()``; with ``init`` the
         model of ``init``.  ``stats["formulation"]`` says which was used.
       discretisation: B-spline control values per field, degree, Gauss points per span.
       constraints: for newton and lbfgs ``"augmented_lagrangian"`` (default; for newton the
@@ -237,9 +237,10 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
       ipopt_options: extra IPOPT options for ``method="ipopt"`` (for example ``{"max_iter": 500}``
         or ``{"mu_strategy": "adaptive"}``), passed to IPOPT unchanged.
       stationary: converge to the equilibrium near the start (``init``) whether it is stable or
-        not: Newton's method on the KKT conditions without the minimiser's descent safeguards
-        (default False: the solver minimises and leaves saddles).  ``stats["stable"]`` then says
-        which kind was found.  Newton with the default constraints only.
+        not: Newton's method on the KKT conditions without the minimiser's descent safeguards.
+        The default (False) minimises and steps off saddles where it detects them, but started
+        right next to an unstable equilibrium it may converge to it as well; either way
+        ``stats["stable"]`` says which kind was found.  Newton with the default constraints only.
       throw: raise SolveError when the solve fails (only outside jit / vmap; under
         transformations check ``Solution.converged``).
 

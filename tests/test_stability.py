@@ -40,7 +40,7 @@ BRANCHES = {
 def references():
     out = {}
     for name, (guess, _) in BRANCHES.items():
-        ref = clamped_elastica(0.7, 0.0, math.pi / 4, guess=guess, steps=20)
+        ref = clamped_elastica(0.7, 0.0, math.pi / 4, guess=guess, steps=10)  # same branches as 20
         out[name] = (ref, elastica_second_variation(ref)[0])
     return out
 
