@@ -46,7 +46,8 @@ from ._scene import Discretisation, Model
 __all__ = ["PlanarProblem", "make_planar_problem", "is_planar"]
 
 # Gauss points per knot span of the end-position integrals (cos and sin of a polynomial of degree
-# p + 1): with 10 points the quadrature error is below 1e-15 for |kappa| L <= 4 pi.
+# p + 1): with 10 points the end position of uniform arcs up to kappa L = 4 pi is exact to
+# round-off (1e-16; checked against sin(c)/c, (1 - cos c)/c).
 N_QUAD = 10
 # Tolerance of the planarity test, relative (positions / L, unit vectors).
 PLANAR_TOL = 1e-12
