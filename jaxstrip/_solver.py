@@ -266,6 +266,16 @@ def solve_factor(factor, b):
     return x / D if b.ndim == 1 else x / D[:, None]
 
 
+def _kkt_loop(cond, body, z, lam, n_constraints):
+    """Run a KKT iteration (``kkt_newton_minimise`` or ``kkt_root``) from (z, lam) to its end."""
+    N = z.shape[0]
+    zeros = jnp.zeros((N, N), z.dtype)
+    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
+              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((n_constraints, N), z.dtype), jnp.asarray(False))
+    s = jax.lax.while_loop(cond, body, s0)
+    return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
+
+
 def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_steps):
     """Primal-dual Newton on the KKT conditions of  min Xi  s.t.  c(z) = 0.
 
@@ -379,12 +389,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             result, gnorm, cmax, H, factor, C, delta > 0,
         )
 
-    N = z.shape[0]
-    zeros = jnp.zeros((N, N), z.dtype)
-    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
-              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((m.shape[0], N), z.dtype), jnp.asarray(False))
-    s = jax.lax.while_loop(cond, body, s0)
-    return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
+    return _kkt_loop(cond, body, z, lam, m.shape[0])
 
 
 def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
@@ -437,12 +442,7 @@ def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
         return _KKT(jnp.where(advance, z + a * dz, z), jnp.where(advance, lam + a * dlam, lam),
                     s.steps + (~done).astype(int), result, gnorm, cmax, H, factor, C, delta > 0)
 
-    N = z.shape[0]
-    zeros = jnp.zeros((N, N), z.dtype)
-    s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
-              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((m.shape[0], N), z.dtype), jnp.asarray(False))
-    s = jax.lax.while_loop(cond, body, s0)
-    return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
+    return _kkt_loop(cond, body, z, lam, m.shape[0])
 
 
 def lbfgs_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
