@@ -9,8 +9,8 @@ identical discrete problems.  Why dense: the Darboux Hessian is dense (the end c
 every unknown); the local formulation's is banded, but every point couples 7 fields times
 p + 1 control values on each side, so its band (7 (2p + 1) = 77 columns at degree 5) is more than
 half of its size at the discretisations compared here (140 unknowns at n = 20): a sparse
-structure would save less than half the entries and nothing measurable.  IPOPT's Lagrangian is  sigma f + lambda . g,  its stationarity
-grad f + J^T lambda = 0.
+structure would save less than half the entries and nothing measurable.  IPOPT's Lagrangian is
+sigma f + lambda . g, its stationarity grad f + J^T lambda = 0.
 
 Variants (``js.solve(scene, method="ipopt", model=..., constraints=...)``):
 
@@ -41,6 +41,7 @@ or differentiated; it is a cross-check, not a design-loop solver.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 
@@ -211,9 +212,6 @@ def solve_ipopt(problem, data: SceneData, x0, constraints: str, tol: float, pena
     constraint violation.
     """
     cyipopt = require_cyipopt()
-    if constraints not in IPOPT_CONSTRAINTS:
-        raise InvalidSceneError(
-            f"unknown constraints {constraints!r} for method='ipopt'; choose one of {', '.join(IPOPT_CONSTRAINTS)}")
     darboux = isinstance(problem, DarbouxProblem)
     if darboux and constraints == "penalty":
         raise InvalidSceneError(
@@ -269,12 +267,10 @@ IPOPT_STATUS = {
 
 
 def start_vector(problem, data: SceneData, init_control=None):
-    """IPOPT's start: the given control values, or the start state of the Newton solver's
-    continuation (the best-fitting uniform state of the Darboux formulation; for the local
-    formulation fitted onto its B-splines, smooth, with the clamp conditions left to IPOPT)."""
-    if isinstance(problem, DarbouxProblem):
-        control = init_control if init_control is not None else problem.initial_state(data)[0]
-        return problem.compress(control, data)
+    """IPOPT's start for the local formulation: the given control values, or the start state of
+    the Newton solver's continuation (the best-fitting uniform state of the Darboux formulation)
+    fitted onto its B-splines, smooth, with the clamp conditions left to IPOPT.  (The Darboux
+    formulation starts from its own unknowns, see ``_solve._solve_ipopt``.)"""
     return _join(init_control if init_control is not None else local_start(problem, data))
 
 
@@ -283,8 +279,7 @@ def local_start(problem: Problem, data: SceneData):
     start of the Newton solver's continuation) fitted onto the local B-splines."""
     from ._darboux import make_darboux_problem
 
-    dp = make_darboux_problem(problem.disc, problem.model.__class__(
-        width_term=problem.model.width_term, clamp_ruling=problem.model.clamp_ruling, formulation="darboux"))
+    dp = make_darboux_problem(problem.disc, dataclasses.replace(problem.model, formulation="darboux"))
     control, _ = dp.initial_state(data)
     b = problem.basis
     u = jnp.asarray(b.u)

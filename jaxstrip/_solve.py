@@ -17,6 +17,7 @@ from ._planar import is_planar, make_planar_problem
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
+from ._ipopt import IPOPT_CONSTRAINTS
 from ._implicit import constrained_spectrum, equilibrium, is_singular
 from ._solver import RESULTS, SolverOptions, default_tolerances
 
@@ -24,7 +25,7 @@ __all__ = ["solve"]
 
 METHODS = ("newton", "lbfgs", "ipopt")
 CONSTRAINTS = {"newton": ("augmented_lagrangian", "penalty"), "lbfgs": ("augmented_lagrangian", "penalty"),
-               "ipopt": ("exact", "penalty")}
+               "ipopt": IPOPT_CONSTRAINTS}
 
 
 def _is_traced(*trees):
@@ -174,7 +175,11 @@ def _compiled_ipopt_finish(problem: Problem):
 def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, options):
     from ._ipopt import solve_ipopt, start_vector
 
-    x0 = start_vector(problem, data, None if init is None else init.control)
+    if isinstance(problem, DarbouxProblem):
+        # The Newton solver's compiled start state, or the warm start's own unknowns.
+        x0 = _default_start(problem)(data)[0] if init is None else problem.compress(init.control, data)
+    else:
+        x0 = start_vector(problem, data, None if init is None else init.control)
     mu = (1.0 / float(tol)) if penalty is None else float(penalty)
     z, lam, mu, result, info = solve_ipopt(problem, data, x0, constraints, float(tol), mu, options=options)
     out = _compiled_ipopt_finish(problem)(z, lam, mu, jnp.asarray(result), data, jnp.asarray(info["iterations"]),

@@ -438,11 +438,13 @@ def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
         advance = ~done & ls_ok & finite
         result = jnp.where(done, 0, jnp.where(~finite, int(RESULTS.nonfinite),
                                               jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))))
-        factor, delta = factorise(H, jnp.asarray(problem.groups))
         return _KKT(jnp.where(advance, z + a * dz, z), jnp.where(advance, lam + a * dlam, lam),
-                    s.steps + (~done).astype(int), result, gnorm, cmax, H, factor, C, delta > 0)
+                    s.steps + (~done).astype(int), result, gnorm, cmax, H, s.factor, C, s.shifted)
 
-    return _kkt_loop(cond, body, z, lam, m.shape[0])
+    # The factor is only needed at the end (the continuation's predictor): factorise once.
+    s = _kkt_loop(cond, body, z, lam, m.shape[0])
+    factor, delta = factorise(s.hessian, jnp.asarray(problem.groups))
+    return s._replace(factor=factor, shifted=delta > 0)
 
 
 def lbfgs_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
