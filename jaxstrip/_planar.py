@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -43,7 +45,7 @@ from ._basis import _design
 from ._darboux import DarbouxProblem, make_darboux_problem
 from ._scene import Discretisation, Model
 
-__all__ = ["PlanarProblem", "make_planar_problem", "is_planar"]
+__all__ = ["PlanarProblem", "make_planar_problem", "is_planar", "planar_equilibrium"]
 
 # Gauss points per knot span of the end-position integrals (cos and sin of a polynomial of degree
 # p + 1): with 10 points the end position of uniform arcs up to kappa L = 4 pi is exact to
@@ -53,13 +55,21 @@ N_QUAD = 10
 PLANAR_TOL = 1e-12
 
 
-def is_planar(data) -> bool:
-    """Whether a (concrete, dimensionless) scene is planar in the sense of this module."""
-    e0, t0 = np.asarray(data.e0), np.asarray(data.t0)
-    off = max(abs(float(np.dot(np.asarray(data.p1) - np.asarray(data.p0), e0))),
-              abs(float(np.dot(np.asarray(data.t1), e0))),
-              float(np.max(np.abs(np.asarray(data.e1) - e0))))
-    return bool(off <= PLANAR_TOL and float(data.kg0) == 0.0 and np.all(np.isfinite(t0)))
+def is_planar(scene) -> bool:
+    """Whether a concrete scene is planar in the sense of this module (host-side NumPy: it decides
+    which model a solve uses, before anything is compiled or dispatched)."""
+
+    def frame(clamp):  # as _geometry.clamp_frame
+        t = np.asarray(clamp.tangent, float)
+        t = t / np.linalg.norm(t)
+        e = np.asarray(clamp.width_direction, float)
+        e = e - np.dot(e, t) * t
+        return t, e / np.linalg.norm(e)
+
+    (t0, e0), (t1, e1) = frame(scene.start), frame(scene.end)
+    d = (np.asarray(scene.end.position, float) - np.asarray(scene.start.position, float)) / float(scene.strip.length)
+    off = max(abs(float(np.dot(d, e0))), abs(float(np.dot(t1, e0))), float(np.max(np.abs(e1 - e0))))
+    return bool(off <= PLANAR_TOL and float(scene.strip.reference_curvature) == 0.0 and np.all(np.isfinite(t0)))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -69,6 +79,7 @@ class PlanarProblem(DarbouxProblem):
     quad_integral: np.ndarray = None  # (Q, n): int_0^{s_q} N_i ds at the quadrature points
     quad_weight: np.ndarray = None  # (Q,)
     end_integral: np.ndarray = None  # (n,): int_0^1 N_i ds
+    mass: np.ndarray = None  # (n, n): int_0^1 N_i N_j ds (Gauss, exact): Xi = z^T M z / 2
 
     formulation = "planar"
 
@@ -92,6 +103,32 @@ class PlanarProblem(DarbouxProblem):
         theta1 = jnp.dot(jnp.asarray(self.end_integral), z)
         return jnp.stack([jnp.dot(w, jnp.cos(theta)) - X, jnp.dot(w, jnp.sin(theta)) - Z,
                           jnp.sin(theta1 - theta_end)])
+
+    def kkt_terms(self, z, lam, data, hessian=True):
+        """Closed forms of what the KKT Newton step needs, O(Q n^2) with Q quadrature points:
+        the gradient of the Lagrangian  g = M z + C^T lam,  the end conditions c, their Jacobian C
+        (3, n) and (if ``hessian``) the Hessian of the Lagrangian  H = M + sum_i lam_i c_i''.
+
+        With theta = I z (I: the integrated basis at the quadrature points, w the weights, e the
+        integrated basis at s = 1, a = e . z - theta_end):
+          c = (w . cos theta - X, w . sin theta - Z, sin a),
+          C = (-(w sin theta)^T I, (w cos theta)^T I, cos(a) e),
+          H = M - I^T diag(w (lam_1 cos theta + lam_2 sin theta)) I - lam_3 sin(a) e e^T.
+        (Checked against autodiff of ``energy`` and ``constraints`` in tests/test_planar_reduction.py.)"""
+        X, Z, theta_end = self._plane(data)
+        Iq, w = jnp.asarray(self.quad_integral), jnp.asarray(self.quad_weight)
+        e, M = jnp.asarray(self.end_integral), jnp.asarray(self.mass)
+        theta = Iq @ z
+        cs, sn = jnp.cos(theta), jnp.sin(theta)
+        a = jnp.dot(e, z) - theta_end
+        c = jnp.stack([jnp.dot(w, cs) - X, jnp.dot(w, sn) - Z, jnp.sin(a)])
+        # (One product for both rows: on CPU each small dot has a fixed cost of about 20 us.)
+        C = jnp.concatenate([(jnp.stack([-(w * sn), w * cs]) @ Iq), (jnp.cos(a) * e)[None]])
+        g = M @ z + C.T @ lam
+        if not hessian:
+            return g, c, C
+        H = M - (Iq.T * (w * (lam[0] * cs + lam[1] * sn))) @ Iq - lam[2] * jnp.sin(a) * jnp.outer(e, e)
+        return g, c, C, H
 
     def regularisation(self, z):
         return jnp.zeros((), z.dtype)  # d0 = 0: the ruling regularisation vanishes
@@ -140,6 +177,163 @@ class PlanarProblem(DarbouxProblem):
         return (k, jnp.zeros(self.n)), (p1, t1, data.e0)
 
 
+# ---------------------------------------------------------------------------------------------
+# A dedicated solver for the reduction: the continuation of the general driver (_solver.run_solver)
+# with Newton's method on the KKT conditions as corrector, on the closed forms above.  The general
+# driver's safeguards (merit function, second-order correction, shifted factorisations, saddle
+# escape) cost more than the reduction's whole solve; this one keeps the same homotopy (clamp poses
+# from the start state's to the requested ones, adaptive steps, tangent predictor, branch check)
+# and leaves the hard cases to the general driver: ``solve`` falls back to it when this one fails
+# or ends on an equilibrium that is not stable.
+
+
+class _Corrector(NamedTuple):
+    z: jax.Array
+    lam: jax.Array
+    g: jax.Array  # gradient of the Lagrangian at (z, lam)
+    c: jax.Array
+    jacobian: jax.Array
+    steps: jax.Array
+    done: jax.Array
+    failed: jax.Array
+
+
+def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps):
+    """Newton on the KKT conditions (M z + C^T lam = 0, c = 0) with backtracking on the residual
+    |g|^2 + |c|^2; converged when |g| <= gtol max(1, Xi) and |c| <= ctol (the general driver's
+    test).  Returns the final _Corrector and the Hessian of the Lagrangian there."""
+    n = z.shape[0]
+    M = jnp.asarray(problem.mass)
+
+    def first(z, lam):
+        return problem.kkt_terms(z, lam, data, hessian=False)
+
+    def converged(z, g, c):
+        energy = 0.5 * jnp.dot(z, M @ z)
+        return (jnp.max(jnp.abs(g)) <= gtol * jnp.maximum(1.0, jnp.abs(energy))) & (jnp.max(jnp.abs(c)) <= ctol)
+
+    def size(g, c):
+        r = jnp.dot(g, g) + jnp.dot(c, c)
+        return jnp.where(jnp.isfinite(r), r, jnp.inf)
+
+    def cond(s):
+        return ~s.done & ~s.failed & (s.steps < max_steps)
+
+    def body(s):
+        _, _, _, H = problem.kkt_terms(s.z, s.lam, data)
+        C = s.jacobian
+        K = jnp.block([[H, C.T], [C, jnp.zeros((3, 3), z.dtype)]])
+        step = -jnp.linalg.solve(K, jnp.concatenate([s.g, s.c]))
+        dz, dlam = step[:n], step[n:]
+        r0 = size(s.g, s.c)
+
+        def at(a):
+            g, c, C = first(s.z + a * dz, s.lam + a * dlam)
+            return a, g, c, C, size(g, c), 0
+
+        def ls_cond(cc):
+            a, _, _, _, ra, k = cc
+            return (ra > (1.0 - 1e-4 * a) * r0) & (k < 30)
+
+        def ls_body(cc):
+            return at(0.5 * cc[0])[:5] + (cc[5] + 1,)
+
+        a, g, c, C, ra, _ = jax.lax.while_loop(ls_cond, ls_body, at(1.0))
+        ok = (ra <= (1.0 - 1e-4 * a) * r0) & jnp.all(jnp.isfinite(step))
+        keep = lambda new, old: jnp.where(ok, new, old)
+        z_new, lam_new = s.z + a * dz, s.lam + a * dlam
+        return _Corrector(keep(z_new, s.z), keep(lam_new, s.lam), keep(g, s.g), keep(c, s.c), keep(C, s.jacobian),
+                          s.steps + 1, ok & converged(z_new, g, c), ~ok)
+
+    g, c, C = first(z, lam)
+    s = jax.lax.while_loop(cond, body, _Corrector(z, lam, g, c, C, jnp.asarray(0), converged(z, g, c), jnp.asarray(False)))
+    return s, problem.kkt_terms(s.z, s.lam, data)[3]
+
+
+INTERMEDIATE_TOL = 1e-4
+
+
+class _Continuation(NamedTuple):
+    h: jax.Array
+    dh: jax.Array
+    started: jax.Array
+    z: jax.Array
+    lam: jax.Array
+    hessian: jax.Array
+    jacobian: jax.Array
+    steps: jax.Array
+    stages: jax.Array
+    result: jax.Array
+
+
+def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols, first_step):
+    """Follow the clamp poses from ``data0`` (where z0 is an equilibrium) to ``data`` as
+    ``_solver.run_solver`` does (same steps, tolerances, predictor cap and branch check).
+
+    Returns (z, lam, Hessian of the Lagrangian, constraint Jacobian, result, iterations, stages);
+    result 0 (converged) or RESULTS.continuation_failed."""
+    from ._solver import RESULTS, interpolate_data
+
+    def constraints_at(z, h):
+        return problem.constraints(z, interpolate_data(data0, data, h))
+
+    def cond(s):
+        return (s.result == -1) & (s.stages < opts.max_continuation)
+
+    def body(s):
+        h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
+        final = h_try >= 1.0
+        d = interpolate_data(data0, data, h_try)
+        # Intermediate stages only have to stay on the branch (the branch check below measures
+        # shapes to 0.1 L): 1e-4 is plenty and saves a Newton step per stage.
+        gtol = jnp.where(final, tols.gradient, jnp.maximum(tols.loose_gradient, INTERMEDIATE_TOL))
+        ctol = jnp.where(final, tols.constraint, jnp.maximum(tols.loose_constraint, INTERMEDIATE_TOL))
+        # Tangent predictor: [H C^T; C 0] (dz, dlam) = -(0, dc/dh); only the end conditions depend
+        # on h (forward difference, as in the general driver: the rotation log is not smooth at
+        # equal poses).
+        eps = 1e-7
+        dc = (constraints_at(s.z, s.h + eps) - constraints_at(s.z, s.h)) / eps
+        n = s.z.shape[0]
+        K = jnp.block([[s.hessian, s.jacobian.T], [s.jacobian, jnp.zeros((3, 3), s.z.dtype)]])
+        t = -jnp.linalg.solve(K, jnp.concatenate([jnp.zeros(n, s.z.dtype), dc]))
+        dz, dlam = t[:n], t[n:]
+        step = h_try - s.h
+        size = step * problem.shape_change(s.z, dz, data)
+        cap = jnp.minimum(1.0, 4.0 * opts.max_correction / jnp.maximum(size, 1e-300))
+        pred_ok = s.started & jnp.all(jnp.isfinite(t))
+        z_pred = jnp.where(pred_ok, s.z + cap * step * dz, s.z)
+        lam_pred = jnp.where(pred_ok, s.lam + cap * step * dlam, s.lam)
+        r, H = _correct(problem, z_pred, lam_pred, d, gtol, ctol, opts.max_newton)
+        near = problem.shape_distance(r.z, z_pred, d) <= opts.max_correction
+        ok = r.done & (near | ~s.started)
+        h = jnp.where(ok, h_try, s.h)
+        dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)
+        result = jnp.where(ok & final, 0, jnp.where(dh < opts.min_step, int(RESULTS.continuation_failed), -1))
+        result = jnp.where(~s.started & ~ok, int(RESULTS.continuation_failed), result)
+        keep = lambda a, b: jnp.where(ok, a, b)
+        return _Continuation(h, dh, jnp.asarray(True), keep(r.z, s.z), keep(r.lam, s.lam),
+                             keep(H, s.hessian), keep(r.jacobian, s.jacobian),
+                             s.steps + r.steps, s.stages + 1, result)
+
+    n = z0.shape[0]
+    s0 = _Continuation(jnp.asarray(0.0), jnp.asarray(first_step, float), jnp.asarray(False), z0, lam0,
+                       jnp.zeros((n, n), z0.dtype), jnp.zeros((3, n), z0.dtype), jnp.asarray(0), jnp.asarray(0),
+                       jnp.asarray(-1))
+    s = jax.lax.while_loop(cond, body, s0)
+    result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
+    # One more Newton step at the converged point (quadratic convergence: residual 1e-10 -> 1e-20),
+    # so that equilibria reached along different paths (warm starts, a cold solve) agree to
+    # round-off rather than to the tolerance; kept only if it lowers the KKT residual.
+    g, c, C, H = problem.kkt_terms(s.z, s.lam, data)
+    n = s.z.shape[0]
+    step = -jnp.linalg.solve(jnp.block([[H, C.T], [C, jnp.zeros((3, 3), s.z.dtype)]]), jnp.concatenate([g, c]))
+    z1, lam1 = s.z + step[:n], s.lam + step[n:]
+    g1, c1, C1, H1 = problem.kkt_terms(z1, lam1, data)
+    better = (result == 0) & (jnp.dot(g1, g1) + jnp.dot(c1, c1) < jnp.dot(g, g) + jnp.dot(c, c))
+    pick = lambda a, b: jnp.where(better, a, b)
+    return pick(z1, s.z), pick(lam1, s.lam), pick(H1, H), pick(C1, C), result, s.steps, s.stages
+
+
 def _integrated_basis(basis, s):
     """int_0^s N_i(u) du for every basis function at the parameters s (numpy, exact: Gauss
     quadrature of the span-wise polynomials on every span below s and on the partial span)."""
@@ -170,6 +364,8 @@ def make_planar_problem(disc: Discretisation, model: Model) -> PlanarProblem:
     w = np.tile(0.5 * h * wg, basis.n_elem)
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(DarbouxProblem)}
     fields.update(model=model, n_free=disc.n_control, n_constraints=3, groups=np.arange(disc.n_control))
+    B0, wq = np.asarray(basis.values[0]), np.asarray(basis.weight)
     return PlanarProblem(**fields, quad_integral=_integrated_basis(basis, s), quad_weight=w,
-                         end_integral=_integrated_basis(basis, np.array([1.0]))[0])
+                         end_integral=_integrated_basis(basis, np.array([1.0]))[0],
+                         mass=B0.T @ (wq[:, None] * B0))
 

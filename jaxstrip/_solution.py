@@ -49,8 +49,10 @@ class Reactions:
 class _Meta:
     """Static part of a Solution (hashable): the discrete problem and the method used."""
 
-    def __init__(self, problem: Problem, method: str, constraints: str):
-        self.problem, self.method, self.constraints = problem, method, constraints
+    def __init__(self, problem: Problem, method: str, constraints: str, driver: str = "general"):
+        # driver: "general" (_solver.run_solver) or "planar" (_planar.planar_equilibrium, the
+        # planar reduction's own solver); not part of the identity (same equilibria).
+        self.problem, self.method, self.constraints, self.driver = problem, method, constraints, driver
 
     def __hash__(self):
         return hash((id(self.problem), self.method, self.constraints))
@@ -112,7 +114,7 @@ class Solution:
     def stats(self) -> dict:
         out = {k: v for k, v in self.diagnostics.items()}
         out.update(method=self.meta.method, constraints=self.meta.constraints,
-                   formulation=self.meta.problem.formulation,
+                   formulation=self.meta.problem.formulation, driver=self.meta.driver,
                    width_term=self.meta.problem.model.width_term,
                    clamp_ruling=self.meta.problem.model.clamp_ruling,
                    n_control=self.meta.problem.disc.n_control, degree=self.meta.problem.disc.degree,

@@ -13,7 +13,7 @@ from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import rotation_matrix
 from ._darboux import DarbouxProblem, make_darboux_problem
-from ._planar import is_planar, make_planar_problem
+from ._planar import PlanarProblem, is_planar, make_planar_problem, planar_equilibrium
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
@@ -107,7 +107,21 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
     )
 
 
+def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
+    """The planar reduction's state is isometric and developable by construction: d0 = 0 (a
+    cylinder with rulings along the width direction), kappa_g = 0 and t = (cos theta, sin theta)
+    of unit length, so the pointwise residuals vanish identically and only the end conditions and
+    the second variation are left to report.  (``Solution.sample`` integrates the same theta with
+    the Darboux formulation's Magnus method, to 1e-12.)"""
+    zero = jnp.zeros((), z.dtype)
+    return dict(stretch=zero, speed_deviation=zero, developability=zero, geodesic_curvature=zero,
+                clamp_closure=jnp.max(jnp.abs(problem.constraints(z, data))),
+                regularity_margin=jnp.ones((), z.dtype), **_hessian_diagnostics(H, C))
+
+
 def _diagnostics(problem, z, data, lam, mu, H, C):
+    if isinstance(problem, PlanarProblem):
+        return _planar_diagnostics(problem, z, data, H, C)
     if isinstance(problem, DarbouxProblem):
         return _darboux_diagnostics(problem, z, data, lam, mu, H, C)
     b = problem.basis
@@ -160,6 +174,30 @@ def _compiled(problem: Problem, opts: SolverOptions):
 
 
 @functools.lru_cache(maxsize=None)
+def _compiled_planar(problem: PlanarProblem, opts: SolverOptions, cold: bool):
+    """The planar reduction's jitted solve (``planar_equilibrium``), set-up included: from the
+    start state (``cold``) or from a previous Solution's unknowns.  Concrete scenes only (no
+    custom_jvp: traced scenes use the full model)."""
+
+    def run(scene, tol, z0, lam0, data0, first_step):
+        data = scene_data(scene)
+        if cold:
+            control, (p1, t1, e1) = problem.initial_state(data)
+            data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
+            z0, lam0 = problem.compress(control, data0), jnp.zeros(3)
+        tols = default_tolerances(tol)
+        z, lam, H, C, result, steps, stages = planar_equilibrium(problem, opts, z0, lam0, data0, data, tols, first_step)
+        # The matrix the general driver factorises (and reports): H + mu0 C^T C.
+        mu = tols.mu0
+        out = _finish(problem, z, lam, mu, result, data, H + mu * (C.T @ C), C, steps, stages,
+                      scene.strip.bending_stiffness, jnp.asarray(scene.strip.length, float))
+        accept = (out[3] == 0) & out[6]["stable"]
+        return (*out, accept)
+
+    return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=None)
 def _compiled_ipopt_finish(problem: Problem):
     """Jitted post-processing of an IPOPT end point: the Hessian of the Lagrangian (of the
     penalised objective for the penalty variant) and the constraint Jacobian, then ``_finish``."""
@@ -206,6 +244,45 @@ def _default_start(problem):
         return problem.compress(control, data0), data0
 
     return jax.jit(start)
+
+
+def _solve_planar(scene, problem, init, tol, data=None, L=None):
+    """The planar reduction's own small solver (``_planar.planar_equilibrium``, one compiled call
+    with its set-up).  It returns only what it finds converged and stable, and None otherwise:
+    the caller then runs the general driver, so the hard cases (folds, saddles, failures) behave
+    exactly as with the general driver."""
+    opts = SolverOptions()
+    t_start = time.perf_counter()
+    if init is None:
+        out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, opts.first_step)
+    else:
+        z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
+        out = _compiled_planar(problem, opts, False)(scene, tol, z0, lam0, data0, 1.0)
+    control, lam, mu, result, energy, reactions, diag, H, C, accept = out
+    if not bool(accept):
+        return None
+    diag = dict(diag, solve_time_s=time.perf_counter() - t_start)
+    return Solution(scene, control, lam, mu, result, energy, reactions, diag,
+                    _Meta(problem, "newton", "augmented_lagrangian", driver="planar"), H, C)
+
+
+def _warm_start(problem, scene, init, data, L):
+    """Start values (unknowns, multipliers, clamp poses they are an equilibrium for) from ``init``."""
+    shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
+    ratio = jnp.asarray(init.scene.strip.length, float) / L
+    old = _scene_data(init.scene)
+    if isinstance(problem, DarbouxProblem):
+        # Intrinsic unknowns: the old dimensionless shape, placed at the new start.
+        control = init.control
+        data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + old.p1, old.t1, old.e1)
+    else:
+        G0, E, d0 = init.control
+        control = (shift[None] + ratio * G0, E, d0)
+        data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
+    # The planar reduction's three multipliers do not carry over to the six end conditions.
+    from_planar = init.meta.problem.formulation == "planar" and problem.formulation != "planar"
+    lam0 = jnp.zeros(problem.n_constraints) if from_planar else init.multipliers
+    return problem.compress(control, data0), lam0, data0
 
 
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
@@ -265,28 +342,36 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise InvalidSceneError("stationary=True needs method='newton' with the default constraints")
     if init is not None and not isinstance(init, Solution):
         raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
+    concrete = not _is_traced(scene, init, tol)
+    planar = concrete and is_planar(scene)  # host-side: decides the model before any dispatch
+    discretisation = discretisation or Discretisation()
+    if (model is None and init is None and planar and method == "newton" and constraints == "augmented_lagrangian"
+            and not stationary and ipopt_options is None and penalty is None):
+        # The common case, without the general set-up: the planar reduction's own solver.
+        problem = make_any_problem(discretisation, Model(formulation="planar"))
+        sol = _solve_planar(scene, problem, None, tol)
+        if sol is not None:
+            return sol
     data = _scene_data(scene)
-    concrete = not _is_traced(scene, tol)
     if model is None:
         # No more model than the scene needs: a concrete planar scene solved with the default
         # method is exactly the elastica (_planar.py).  Traced scenes keep the full model, so that
         # derivatives in out-of-plane directions are those of the full model.
         if init is not None:
             model = init.meta.problem.model
-            if model.formulation == "planar" and not (concrete and is_planar(data)):
+            if model.formulation == "planar" and not planar:
                 # A planar equilibrium is a state of the full model too (d0 = 0): warm-start the
                 # full model from it when the scene leaves the plane or is traced.
                 model = Model(width_term=model.width_term)
-        elif method == "newton" and constraints == "augmented_lagrangian" and concrete and is_planar(data):
+        elif method == "newton" and constraints == "augmented_lagrangian" and planar:
             model = Model(formulation="planar")
         else:
             model = Model()
-    if model.formulation == "planar" and concrete and not is_planar(data):
+    if model.formulation == "planar" and concrete and not planar:
         raise InvalidSceneError(
             "the planar reduction needs a planar scene (both clamps in the start clamp's bending plane, "
             "equal width directions, reference_curvature 0); use model=jaxstrip.Model() for this scene"
             + (" and a Solution of the full model as init" if init is not None else ""))
-    discretisation = discretisation or Discretisation()
     problem = make_any_problem(discretisation, model)
     L = jnp.asarray(scene.strip.length, float)
     if init is not None:
@@ -315,26 +400,18 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     if penalty is not None:
         raise InvalidSceneError("penalty= applies to method='ipopt' only (newton and lbfgs raise their weights on a schedule)")
     opts = SolverOptions(method=method, constraints=constraints, stationary=bool(stationary))
+    if (isinstance(problem, PlanarProblem) and method == "newton" and constraints == "augmented_lagrangian"
+            and not stationary and concrete):
+        sol = _solve_planar(scene, problem, init, tol, data, L)
+        if sol is not None:
+            return sol
     if init is None:
         z0, data0 = _default_start(problem)(data)
         lam0 = jnp.zeros(problem.n_constraints)
         first_step = opts.first_step
     else:
-        shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
-        ratio = jnp.asarray(init.scene.strip.length, float) / L
-        old = _scene_data(init.scene)
-        if isinstance(problem, DarbouxProblem):
-            # Intrinsic unknowns: the old dimensionless shape, placed at the new start.
-            control = init.control
-            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + old.p1, old.t1, old.e1)
-        else:
-            G0, E, d0 = init.control
-            control = (shift[None] + ratio * G0, E, d0)
-            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
-        # The planar reduction's three multipliers do not carry over to the six end conditions.
-        lam0 = jnp.zeros(problem.n_constraints) if from_planar else init.multipliers
+        z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
         first_step = 1.0
-        z0 = problem.compress(control, data0)
     tols = _tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()

@@ -54,8 +54,8 @@ def test_reduction_is_chosen_only_where_valid(planar_solution):
 
     band = examples.planar()
     band = js.Scene(js.Strip(1.0, 0.1, 1e-4, 4e9, 0.38, reference_curvature=0.1), band.start, band.end)
-    assert is_planar(scene_data(examples.planar())) and not is_planar(scene_data(band))
-    assert not is_planar(scene_data(spatial))
+    assert is_planar(examples.planar()) and not is_planar(band)
+    assert not is_planar(spatial)
 
 
 def test_traced_planar_scene_uses_the_full_model():
@@ -71,3 +71,51 @@ def test_traced_planar_scene_uses_the_full_model():
     traced = jax.eval_shape(solve_at, 0.8)
     assert traced.meta.problem.formulation == "darboux"
     assert js.solve(scene).stats["formulation"] == "planar"
+
+
+def test_closed_form_kkt_terms_agree_with_autodiff():
+    """The planar solver's closed forms (mass matrix, end conditions, Jacobian, Hessian of the
+    Lagrangian) against JAX autodiff of the reduction's generic energy and constraints."""
+    from jaxstrip._planar import make_planar_problem
+    from jaxstrip._solution import scene_data
+
+    problem = make_planar_problem(js.Discretisation(), js.Model(formulation="planar"))
+    data = scene_data(planar_end((0.55, 0.2), 2.0))
+    rng = np.random.default_rng(3)
+    z = jnp.asarray(rng.normal(scale=3.0, size=problem.n))
+    lam = jnp.asarray(rng.normal(size=3))
+    g, c, C, H = problem.kkt_terms(z, lam, data)
+    lagrangian = lambda z: problem.energy(z, data) + jnp.dot(lam, problem.constraints(z, data))
+    assert abs(0.5 * float(z @ jnp.asarray(problem.mass) @ z) / float(problem.energy(z, data)) - 1.0) < 1e-14
+    assert np.max(np.abs(c - problem.constraints(z, data))) < 1e-15
+    assert np.max(np.abs(C - jax.jacfwd(problem.constraints)(z, data))) < 1e-13
+    assert np.max(np.abs(g - jax.grad(lagrangian)(z))) < 1e-12 * np.max(np.abs(g))
+    assert np.max(np.abs(H - jax.hessian(lagrangian)(z))) < 1e-12 * np.max(np.abs(H))
+    # and the Hessian against central differences of the closed-form gradient
+    v = jnp.asarray(rng.normal(size=problem.n))
+    eps = 1e-6
+    fd = (problem.kkt_terms(z + eps * v, lam, data)[0] - problem.kkt_terms(z - eps * v, lam, data)[0]) / (2 * eps)
+    assert np.max(np.abs(fd - H @ v)) < 1e-7 * np.max(np.abs(H @ v))
+
+
+@pytest.mark.parametrize("end_xz, angle", [((0.7, 0.0), math.pi / 4), ((0.0, 0.6), math.pi / 2),
+                                           ((0.5, 0.1), -1.2), ((0.9, 0.0), math.pi)])
+def test_planar_solver_and_general_driver_agree(end_xz, angle, monkeypatch):
+    """The reduction's own solver (``stats["driver"] == "planar"``) finds the equilibrium the
+    general continuation driver finds on the same functional, on the same branch."""
+    import jaxstrip._solve as solve_module
+
+    scene = planar_end(end_xz, angle)
+    fast = js.solve(scene)
+    assert fast.stats["driver"] == "planar" and fast.stats["formulation"] == "planar"
+    monkeypatch.setattr(solve_module, "_solve_planar", lambda *a, **k: None)  # force the general driver
+    general = js.solve(scene)
+    assert general.stats["driver"] == "general" and general.stats["formulation"] == "planar"
+    assert abs(float(fast.energy) / float(general.energy) - 1.0) < 1e-10
+    _, xa, _ = fast.sample(101)
+    _, xb, _ = general.sample(101)
+    assert np.max(np.abs(xa - xb)) < 1e-8
+    for a, b in [(fast.reactions.end.force, general.reactions.end.force),
+                 (fast.reactions.start.moment, general.reactions.start.moment)]:
+        assert np.max(np.abs(np.asarray(a) - np.asarray(b))) < 1e-7 * max(1e-300, np.max(np.abs(np.asarray(b))))
+    assert bool(fast.stats["stable"]) and bool(general.stats["stable"])

@@ -81,6 +81,8 @@ def test_stationary_solves_reach_each_branch_and_report_its_stability(name, refe
         other = js.solve(planar_scene, init=start, throw=False)
         if other.converged and abs(float(other.energy) / B - ref.energy) < 1e-6 * ref.energy:
             assert not bool(other.stats["stable"]) and float(other.stats["stability_eigenvalue"]) < 0
+            # The planar solver only returns stable equilibria; this one came from the general driver.
+            assert other.stats["driver"] == "general"
 
 
 def test_stationary_needs_newton(planar_scene):
