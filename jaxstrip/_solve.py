@@ -288,7 +288,7 @@ def _warm_start(problem, scene, init, data, L):
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
           model: Model | None = None, discretisation: Discretisation | None = None,
           constraints: str | None = None, tol=1e-10, penalty=None, ipopt_options: dict | None = None,
-          stationary: bool = False, throw: bool = True) -> Solution:
+          stationary: bool = False, model_tol=None, throw: bool = True) -> Solution:
     """Static equilibrium of a clamped developable strip.
 
     Args:
@@ -323,6 +323,13 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         The default (False) minimises and steps off saddles where it detects them, but started
         right next to an unstable equilibrium it may converge to it as well; either way
         ``stats["stable"]`` says which kind was found.  Newton with the default constraints only.
+      model_tol: a relative accuracy of the energy that the model and discretisation must deliver
+        (for example 1e-6).  Then ``solve`` picks the cheapest adequate width term (the Sadowsky
+        limit where the Wunderlich term changes the energy by less than model_tol / 2) and the
+        fewest control points (an a-posteriori estimate from one refinement, below model_tol / 2),
+        from several solves; ``model=`` and ``discretisation=`` force a choice.  stats report
+        what was chosen and the estimates (``_adaptive.py``).  Default None: the given (or default)
+        model and discretisation, one solve.  Concrete scenes only.
       throw: raise SolveError when the solve fails (only outside jit / vmap; under
         transformations check ``Solution.converged``).
 
@@ -342,6 +349,16 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise InvalidSceneError("stationary=True needs method='newton' with the default constraints")
     if init is not None and not isinstance(init, Solution):
         raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
+    if model_tol is not None:
+        from ._adaptive import solve_adaptive
+
+        if init is not None or stationary or _is_traced(scene, tol, model_tol):
+            raise InvalidSceneError("model_tol= selects a model from several solves of a concrete scene: it does not "
+                                    "combine with init=, stationary=True or jax transformations; solve once with "
+                                    "model_tol and pass the chosen Solution as init (it keeps its model)")
+        return solve_adaptive(solve, scene, model_tol, model=model, discretisation=discretisation, throw=throw,
+                              method=method, constraints=constraints, tol=tol, penalty=penalty,
+                              ipopt_options=ipopt_options)
     concrete = not _is_traced(scene, init, tol)
     planar = concrete and is_planar(scene)  # host-side: decides the model before any dispatch
     discretisation = discretisation or Discretisation()
