@@ -10,6 +10,20 @@ pose from the default start, and if that finds an equilibrium, reports a *snap-t
 (the shape jumps by ``jump`` L) and continues from there.  A change of stability between two
 consecutive converged steps is reported as a *stability change* (an equilibrium that is not a
 strict minimum is never followed silently).
+
+The stability measure a path reports is the smallest eigenvalue of the second variation on the
+constraint manifold *relative to the L2 norm of the perturbed fields* (kappa_n and d0),
+
+    lambda = min_{C dz = 0} (dz^T H dz) / (dz^T M dz),   M = int N_i N_j ds (per field),
+
+(units B / L; 1 for a straight unloaded strip in its plane, 0 at a fold).  The solver's own
+``stats["stability_eigenvalue"]`` measures dz in the Euclidean norm of the spline control values,
+in which the B-splines' high-frequency combinations have a tiny mass (the smallest eigenvalue of
+the mass matrix M is 3.5e-4 for the default 20 quintic control values): that eigenvalue sits at
+that floor along a whole branch and says nothing about the approach of a fold, though its sign
+is the same (Sylvester's law of inertia).  The relative one converges under refinement to the
+continuous Rayleigh quotient and falls to zero like sqrt(distance) approaching a fold
+(tests/test_snap_through.py checks it against a finite-difference second variation).
 """
 
 from __future__ import annotations
@@ -19,6 +33,9 @@ import sys
 
 import numpy as np
 
+import scipy.linalg
+
+from ._darboux import DarbouxProblem
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Solution
 from ._solve import solve
@@ -41,8 +58,9 @@ class Path:
     """The result of ``path``: one entry per requested pose.
 
     solutions: Solution per pose (None where no equilibrium was found).
-    energy, stability: arrays (nan where failed); stability is the smallest eigenvalue of the
-      restricted Hessian (units B / L; > 0 stable).
+    energy, stability: arrays (nan where failed); energy in the units of the input (J for SI);
+      stability is the smallest eigenvalue of the restricted Hessian relative to the L2 norm of
+      the perturbed fields (``stability_measure``; units B / L, > 0 stable, 0 at a fold).
     events: list of PathEvent.
     completed: whether every pose has an equilibrium.
     """
@@ -56,6 +74,48 @@ class Path:
     @property
     def completed(self) -> bool:
         return all(s is not None for s in self.solutions)
+
+
+def stability_measure(sol: Solution) -> float:
+    """Smallest eigenvalue of the Hessian on the constraint manifold relative to the L2 norm of
+    the unknown fields (units B / L; see the module docstring), from ``sol.hessian`` and
+    ``sol.constraint_jacobian``.
+
+    For the Darboux formulation and its planar reduction the unknowns are B-spline control values
+    of kappa_n (and d0), and the metric is their mass matrix M = int N_i N_j ds (exact with the
+    basis' Gauss rule).  Other formulations fall back to ``stats["stability_eigenvalue"]`` (the
+    Euclidean norm of the unknowns)."""
+    problem = sol.meta.problem
+    H = np.asarray(sol.hessian, dtype=float)
+    C = np.asarray(sol.constraint_jacobian, dtype=float)
+    if not isinstance(problem, DarbouxProblem) or H.ndim != 2:
+        return float(np.asarray(sol.stats["stability_eigenvalue"]))
+    b = problem.basis
+    V, w = np.asarray(b.values[0]), np.asarray(b.weight)
+    G = V.T @ (w[:, None] * V)
+    if problem.formulation == "planar":
+        M = G  # unknowns: kappa only (d0 = 0)
+    else:
+        Ga = G[1:-1, 1:-1] if problem.model.clamp_ruling == "fixed" else G  # pinned d0 ends removed
+        M = scipy.linalg.block_diag(G, Ga)
+    if M.shape != H.shape or not np.all(np.isfinite(H)) or not np.all(np.isfinite(C)):
+        return float(np.asarray(sol.stats["stability_eigenvalue"]))
+    _, _, Vt = np.linalg.svd(C, full_matrices=True)
+    Z = Vt[C.shape[0]:].T  # orthonormal basis of the tangent space of the clamp conditions
+    # The penalty part mu C^T C of H vanishes on that space; symmetrise against round-off.
+    A = Z.T @ H @ Z
+    return float(scipy.linalg.eigh(0.5 * (A + A.T), Z.T @ M @ Z, eigvals_only=True)[0])
+
+
+def _fold_estimate(stab, i):
+    """Where the stability measure extrapolates to zero, in pose indices, from the last two
+    converged poses before ``i`` (near a fold lambda^2 is linear in the load parameter), or None."""
+    if i < 2 or not (np.isfinite(stab[i - 1]) and np.isfinite(stab[i - 2])):
+        return None
+    a, b = stab[i - 2], stab[i - 1]
+    if not (0 < b < a):
+        return None
+    return (i - 1) + b * b / (a * a - b * b)
 
 
 def _shape_jump(a: Solution, b: Solution, n=101):
@@ -94,11 +154,13 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
         scenes.append(sc)
         sol = solve(sc, init=prev, **kw)
         if not sol.converged and prev is not None:
-            lam = float(np.asarray(prev.stats["stability_eigenvalue"]))
+            lam = stability_measure(prev)
+            est = _fold_estimate(stab, i)
+            where = "" if est is None else f" (its decrease extrapolates to zero at pose {est:.2f})"
             events.append(PathEvent(i, "fold", (
                 f"no equilibrium near the previous one at pose {i} ({sol.reason}); the stability "
-                f"eigenvalue was {lam:.3g} B/L at pose {i - 1}: the branch ends in a fold between "
-                f"poses {i - 1} and {i}")))
+                f"eigenvalue was {lam:.3g} B/L at pose {i - 1}{where}: the branch ends in a fold "
+                f"between poses {i - 1} and {i}")))
             if snap:
                 fresh = solve(sc, **kw)
                 if fresh.converged:
@@ -106,18 +168,18 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
                     events.append(PathEvent(i, "snap-through", (
                         f"snap-through at pose {i}: the strip jumps to another equilibrium "
                         f"(largest displacement {jump:.3g} L, energy {float(prev.energy):.6g} -> "
-                        f"{float(fresh.energy):.6g})")))
+                        f"{float(fresh.energy):.6g}, units of the input)")))
                     sol = fresh
         if sol.converged:
             if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
                 events.append(PathEvent(i, "stability change", (
                     f"the equilibrium is {'stable' if bool(sol.stats['stable']) else 'not stable'} at "
                     f"pose {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "
-                    f"pose {i - 1} (stability eigenvalue {float(prev.stats['stability_eigenvalue']):.3g} -> "
-                    f"{float(sol.stats['stability_eigenvalue']):.3g} B/L)")))
+                    f"pose {i - 1} (stability eigenvalue {stability_measure(prev):.3g} -> "
+                    f"{stability_measure(sol):.3g} B/L)")))
             sols.append(sol)
             energy.append(float(np.asarray(sol.energy)))
-            stab.append(float(np.asarray(sol.stats["stability_eigenvalue"])))
+            stab.append(stability_measure(sol))
             prev = sol
         else:
             events.append(PathEvent(i, "failed", f"pose {i}: {sol.reason}"))
