@@ -201,7 +201,7 @@ def test_path_stability_falls_to_zero_at_the_fold_as_the_reference(snap_path, re
     path never calls an equilibrium stable that the reference finds unstable."""
     p, j = snap_path, _fold_index(reference)
     ref = np.array([ratio_of(el) for el in reference["upper"]] + [ratio_of(el) for el in reference["lower"][j:]])
-    np.testing.assert_allclose(p.stability, ref, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(p.stability, ref, rtol=0, atol=1e-6)
     upper = p.stability[:j]
     assert np.all(np.diff(upper) < 0) and 0 < upper[-1] < 0.3 * upper[0]
     for i, sol in enumerate(p.solutions):
