@@ -5,9 +5,11 @@ Each pose is solved from the previous equilibrium (``solve(..., init=previous)``
 continuation refuses a corrector that lands far from its predictor (a branch jump), so past a
 fold the warm-started solve fails rather than switching branch.  ``path`` then reports a *fold*
 at that step: the stability eigenvalue (smallest eigenvalue of the Hessian restricted to the
-constraint manifold) has been falling towards zero.  With ``snap=True`` (default) it re-solves that
-pose from the default start, and if that finds an equilibrium, reports a *snap-through* to it
-(the shape jumps by ``jump`` L) and continues from there.  A change of stability between two
+constraint manifold) has been falling towards zero.  With ``snap=True`` (default) it re-solves
+that pose from the default start, and if that finds an equilibrium, reports a *snap-through* to
+it (the shape jumps by ``jump`` L) and continues from there.  If the previous equilibrium was not
+stable, the failure is the minimiser leaving it, not a fold (its branch may continue): then only
+the snap-through is reported, and says so.  A change of stability between two
 consecutive converged steps is reported as a *stability change* (an equilibrium that is not a
 strict minimum is never followed silently).
 
@@ -16,7 +18,8 @@ constraint manifold *relative to the L2 norm of the perturbed fields* (kappa_n a
 
     lambda = min_{C dz = 0} (dz^T H dz) / (dz^T M dz),   M = int N_i N_j ds (per field),
 
-(units B / L; 1 for a straight unloaded strip in its plane, 0 at a fold).  The solver's own
+(units B / L; 0 at a fold; in the planar reduction 1 at zero load, where the elastica's Hessian
+is M itself).  The solver's own
 ``stats["stability_eigenvalue"]`` measures dz in the Euclidean norm of the spline control values,
 in which the B-splines' high-frequency combinations have a tiny mass (the smallest eigenvalue of
 the mass matrix M is 3.5e-4 for the default 20 quintic control values): that eigenvalue sits at
@@ -32,7 +35,6 @@ import dataclasses
 import sys
 
 import numpy as np
-
 import scipy.linalg
 
 from ._darboux import DarbouxProblem
@@ -109,7 +111,8 @@ def stability_measure(sol: Solution) -> float:
 
 def _fold_estimate(stab, i):
     """Where the stability measure extrapolates to zero, in pose indices, from the last two
-    converged poses before ``i`` (near a fold lambda^2 is linear in the load parameter), or None."""
+    converged poses before ``i`` (near a fold lambda^2 is linear in the load parameter; the pose
+    index stands for it, so the estimate assumes evenly spaced poses), or None."""
     if i < 2 or not (np.isfinite(stab[i - 1]) and np.isfinite(stab[i - 2])):
         return None
     a, b = stab[i - 2], stab[i - 1]
@@ -155,12 +158,19 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
         sol = solve(sc, init=prev, **kw)
         if not sol.converged and prev is not None:
             lam = stability_measure(prev)
-            est = _fold_estimate(stab, i)
-            where = "" if est is None else f" (its decrease extrapolates to zero at pose {est:.2f})"
-            events.append(PathEvent(i, "fold", (
-                f"no equilibrium near the previous one at pose {i} ({sol.reason}); the stability "
-                f"eigenvalue was {lam:.3g} B/L at pose {i - 1}{where}: the branch ends in a fold "
-                f"between poses {i - 1} and {i}")))
+            before = "the start (init)" if i == 0 else f"pose {i - 1}"
+            prev_stable = bool(prev.stats["stable"])
+            if prev_stable:
+                est = _fold_estimate(stab, i)
+                where = "" if est is None else f" (its decrease extrapolates to zero at pose {est:.2f})"
+                events.append(PathEvent(i, "fold", (
+                    f"no equilibrium near the previous one at pose {i} ({sol.reason}); the stability "
+                    f"eigenvalue was {lam:.3g} B/L at {before}{where}: the branch ends in a fold "
+                    f"between {before} and pose {i}")))
+            # A minimiser cannot follow an unstable equilibrium: leaving it is not a fold (its
+            # branch may well continue) but the strip's own instability.
+            why = ("" if prev_stable else f"; the equilibrium at {before} was not stable (stability "
+                   f"eigenvalue {lam:.3g} B/L) and the minimiser leaves it")
             if snap:
                 fresh = solve(sc, **kw)
                 if fresh.converged:
@@ -168,14 +178,14 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
                     events.append(PathEvent(i, "snap-through", (
                         f"snap-through at pose {i}: the strip jumps to another equilibrium "
                         f"(largest displacement {jump:.3g} L, energy {float(prev.energy):.6g} -> "
-                        f"{float(fresh.energy):.6g}, units of the input)")))
+                        f"{float(fresh.energy):.6g}, units of the input){why}")))
                     sol = fresh
         if sol.converged:
             if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
                 events.append(PathEvent(i, "stability change", (
                     f"the equilibrium is {'stable' if bool(sol.stats['stable']) else 'not stable'} at "
                     f"pose {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "
-                    f"pose {i - 1} (stability eigenvalue {stability_measure(prev):.3g} -> "
+                    f"{'the start (init)' if i == 0 else f'pose {i - 1}'} (stability eigenvalue {stability_measure(prev):.3g} -> "
                     f"{stability_measure(sol):.3g} B/L)")))
             sols.append(sol)
             energy.append(float(np.asarray(sol.energy)))

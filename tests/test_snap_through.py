@@ -220,3 +220,23 @@ def test_path_back_stays_on_the_lower_branch(snap_path, reference, planar_scene)
     B = bending_stiffness(planar_scene)
     assert abs(p.energy[-1] / B / reference_lower_start().energy - 1) < 1e-6
     assert np.all(p.stability > 0)
+
+
+def test_leaving_an_unstable_equilibrium_is_a_snap_not_a_fold(planar_scene, planar_solution, reference):
+    """Started on the unstable S-shaped equilibrium (where its branch continues: the reference
+    finds it at the next pose, still unstable), the minimiser leaves it: path reports a
+    snap-through that says the equilibrium was not stable, no fold, and lands on the stable lower
+    branch; it never calls the unstable start stable."""
+    s_ref = clamped_elastica(END_X, 0.0, TILT0, guess=(0.7, -8 * math.pi**2, 0.0), steps=10)
+    saddle = js.solve(planar_scene, init=_start_near(planar_solution, s_ref), stationary=True)
+    B = bending_stiffness(planar_scene)
+    assert abs(float(saddle.energy) / B - s_ref.energy) < 1e-8 * s_ref.energy
+    assert not bool(saddle.stats["stable"])
+    nxt = reference_branch(s_ref, TILTS[:1])
+    assert len(nxt) == 1 and ratio_of(nxt[0]) < 0  # the unstable branch goes on
+    p = js.path(planar_scene, [examples.planar(tilt=a).end for a in TILTS[:3]], init=saddle)
+    assert [(e.index, e.kind) for e in p.events] == [(0, "snap-through"), (0, "stability change")], p.events
+    assert "was not stable" in p.events[0].message and "the start (init)" in p.events[0].message
+    for i in range(3):
+        assert abs(p.energy[i] / B / reference["lower"][i].energy - 1) < 1e-6, i
+        assert bool(p.solutions[i].stats["stable"]) and p.stability[i] > 0
