@@ -8,7 +8,7 @@ both stable branches continued in the tilt, the unstable branch beyond the fold 
 start curvature, the fold as the largest tilt along it, and the stability measure as the
 finite-difference Rayleigh quotient of the second variation relative to the bending norm.
 
-    python experiments/snap_through.py [--out docs/figures/snap_through.png]
+    python experiments/snap_through.py [--out docs/figures/snap_through.png] [--full]
 
 prints the table of docs/paths.md and draws the figure (energy and stability measure against the
 end tilt for both branches, jaxstrip against the reference, the fold and the snap marked, and the
@@ -66,6 +66,8 @@ def reference_curves(upper0, lower0, fold, tilt_max):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=os.path.join(HERE, "..", "docs", "figures", "snap_through.png"))
+    parser.add_argument("--full", action="store_true",
+                        help="also follow the path in the full model (model=js.Model(); one more compilation)")
     args = parser.parse_args(argv)
 
     scene = examples.planar()
@@ -103,6 +105,19 @@ def main(argv=None):
         E = p.energy[i] / B
         print(f"| {i} | {a:.4f} | {'upper' if i < j else 'lower'} | {E:.10f} | {el.energy:.10f} | "
               f"{abs(E / el.energy - 1):.1e} | {p.stability[i]:.7f} | {r:.7f} | {bool(p.solutions[i].stats['stable'])} |")
+
+    if args.full:
+        # The same path in the full (Darboux) model, warm-started from the planar arch: it must
+        # see the same fold, and out-of-plane perturbations (d0) must not lower the measure.
+        t0 = time.perf_counter()
+        q = js.path(scene, poses, init=upper, model=js.Model())
+        t_full = time.perf_counter() - t0
+        warm = [s.stats["solve_time_s"] for s in q.solutions[1:]]
+        print(f"\nfull model: {t_full:.1f} s with its compilation, median warm solve {1e3 * np.median(warm):.0f} ms; "
+              f"formulation {q.solutions[0].stats['formulation']}; events "
+              f"{[(e.index, e.kind) for e in q.events]}")
+        print(f"  largest |E_full / E_planar - 1| = {np.max(np.abs(q.energy / p.energy - 1)):.1e}, "
+              f"largest |stability_full - stability_planar| = {np.max(np.abs(q.stability - p.stability)):.1e} B/L")
 
     stable, unstable, lower_curve, s_shaped = reference_curves(upper0, lower0, fold, ref.TILTS[-1])
     plot(args.out, p, stable, unstable, lower_curve, fold, j, B, ref_upper, ref_lower)
@@ -155,6 +170,7 @@ def plot(out, p, stable, unstable, lower_curve, fold, j, B, ref_upper, ref_lower
         ax[2].plot(r.x, r.z, ":", color="k", lw=1)
     ax[2].plot([], [], ":", color="k", lw=1, label="reference")
     ax[2].set(xlabel="x (L)", ylabel="z (L)", title="shapes before and after the snap", aspect="equal")
+    ax[2].set_ylim(-0.36, 0.45)  # room for the legend above the arch
     ax[2].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
