@@ -21,6 +21,7 @@ nav:
       - Speed benchmark: benchmark.md
       - Work–precision against IPOPT: work_precision.md
       - Width sweeps: width_sweep.md
+      - What the automatic model choices save: model_selection.md
       - Paths and snap-through: paths.md
   - API reference: api.md
   - Dependencies: dependencies.md
