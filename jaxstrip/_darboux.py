@@ -65,6 +65,21 @@ def _vee_skew(R):
     return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
 
 
+def across_axes(Fc, a):
+    """Two orthonormal axes (2, 3) across the unit vector a, for the load-controlled end clamp's
+    two position conditions.
+
+    Taken from the clamp frame Fc: its axis least aligned with a, made orthogonal to a, and a x
+    that, so the conditions turn with the scene (rotation invariance, like the clamp's own axes
+    of the ordinary conditions).  The choice of axis is piecewise constant in a: the constraint
+    set (and the solution) does not depend on it, only the two multipliers' basis does."""
+    k = jnp.argmin(jnp.abs(Fc.T @ a))
+    b = Fc @ jax.nn.one_hot(k, 3, dtype=Fc.dtype)
+    u = b - jnp.dot(b, a) * a
+    u = u / jnp.linalg.norm(u)
+    return jnp.stack([u, jnp.cross(a, u)])
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class DarbouxProblem:
     """Static description of the discrete intrinsic problem (hashable by identity)."""
@@ -78,13 +93,22 @@ class DarbouxProblem:
     groups: np.ndarray
     step_basis: np.ndarray  # (N, 3, n): basis values at the Magnus nodes of every step
     check_basis: np.ndarray  # (2, M, n): values and derivatives on the regularity check grid
+    # Load control of the end clamp (``Scene(end_force=...)``): five end conditions (orientation,
+    # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
+    loaded: bool = False
 
     formulation = "darboux"
     # The start state is a regular equilibrium (or close to one): solve it properly at h = 0.
     solve_start = True
-    # Merit penalty 1e4 * 1e-3 = 10: the six end conditions are strongly nonlinear (rotations),
-    # and a stiff penalty in the merit function rejects good SQP steps (the Maratos effect).
-    merit_scale = 1e-3
+    @property
+    def merit_scale(self):
+        """Merit penalty 1e4 * 1e-3 = 10: the six end conditions are strongly nonlinear
+        (rotations), and a stiff penalty in the merit function rejects good SQP steps (the Maratos
+        effect).  Under load control the full penalty 1e4: the dead load's potential -f . gamma(1)
+        is concave across the end conditions (f L^2 / B = 4 pi^2 at the buckling load), and a soft
+        merit function is then unbounded there: the line search drifts off the equilibrium with
+        the constraint violation growing (seen on the buckled column at 1.4 P_cr)."""
+        return 1.0 if self.loaded else 1e-3
     # Six end conditions with a full-rank Jacobian (the start state is pre-bent): the KKT step's
     # multiplier update is trustworthy.
     dual_safeguard = False
@@ -167,10 +191,21 @@ class DarbouxProblem:
 
     # ------------------------------------------------------------------ functional
     def constraints(self, z, data):
-        """The second clamp's six conditions (dimensionless), in the clamp's own axes."""
+        """The second clamp's six conditions (dimensionless), in the clamp's own axes; under load
+        control five: the position only across the force (``across_axes``), the full frame."""
         F1, x1 = self.end_pose(self.expand(z), data)
         Fc = frame_matrix(data.t1, data.e1)
-        return jnp.concatenate([Fc.T @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+        axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
+        return jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+
+    def load_potential(self, z, data):
+        """Potential of the dead end force, -f . gamma(1) (units B / L; zero for a clamped end).
+
+        gamma(1) in the scene's axes, so that a translation of the start clamp moves it (the start
+        clamp's reaction then balances the load)."""
+        if not self.loaded:
+            return jnp.zeros((), z.dtype)
+        return -jnp.dot(data.f1, self.end_pose(self.expand(z), data)[1])
 
     def constraint_weights(self):
         return jnp.ones(self.n_constraints)
@@ -209,14 +244,14 @@ class DarbouxProblem:
         return jnp.max(jnp.abs(x)) < 1.0
 
     def objective(self, z, data, lam, mu):
-        """Augmented Lagrangian  Phi = Xi + regularisation + lam . c + mu/2 |c|^2  (+inf where the
-        strip has an edge of regression)."""
+        """Augmented Lagrangian  Phi = Xi + regularisation (- f . gamma(1) under load control)
+        + lam . c + mu/2 |c|^2  (+inf where the strip has an edge of regression)."""
         c = self.constraints(z, data)
-        phi = self.energy(z, data) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
+        phi = self.energy(z, data) + self.load_potential(z, data) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
         return jnp.where(self.regular(z, data), phi, jnp.inf)
 
     def lagrangian(self, z, data, lam):
-        return self.energy(z, data) + jnp.dot(lam, self.constraints(z, data))
+        return self.energy(z, data) + self.load_potential(z, data) + jnp.dot(lam, self.constraints(z, data))
 
     def hessian_and_jacobian(self, z, data, lam, mu):
         """Hessian of the Lagrangian at the multipliers lam, plus the convex part mu C^T C of the
@@ -319,7 +354,7 @@ class DarbouxProblem:
 
 
 @functools.lru_cache(maxsize=32)
-def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4) -> DarbouxProblem:
+def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False) -> DarbouxProblem:
     n, p = disc.n_control, disc.degree
     basis = make_basis(n, p, disc.n_gauss)
     n_steps = basis.n_elem * substeps
@@ -330,6 +365,6 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4) 
     grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
     return DarbouxProblem(check_basis=check_basis, 
-        disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=6,
-        groups=np.arange(n_free), step_basis=step_basis,
+        disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=5 if loaded else 6,
+        groups=np.arange(n_free), step_basis=step_basis, loaded=bool(loaded),
     )

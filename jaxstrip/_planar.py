@@ -58,7 +58,9 @@ def is_planar(data) -> bool:
     e0, t0 = np.asarray(data.e0), np.asarray(data.t0)
     off = max(abs(float(np.dot(np.asarray(data.p1) - np.asarray(data.p0), e0))),
               abs(float(np.dot(np.asarray(data.t1), e0))),
-              float(np.max(np.abs(np.asarray(data.e1) - e0))))
+              float(np.max(np.abs(np.asarray(data.e1) - e0))),
+              # an end force (load control) must lie in the plane too
+              0.0 if data.a1 is None else abs(float(np.dot(np.asarray(data.a1), e0))))
     return bool(off <= PLANAR_TOL and float(data.kg0) == 0.0 and np.all(np.isfinite(t0)))
 
 
@@ -85,13 +87,30 @@ class PlanarProblem(DarbouxProblem):
         theta_end = jnp.arctan2(jnp.dot(data.t1, eta0), jnp.dot(data.t1, data.t0))
         return X, Z, theta_end
 
-    def constraints(self, z, data):
-        X, Z, theta_end = self._plane(data)
+    def _end(self, z):
+        """End position (X1, Z1) in the start clamp's (t0, eta0) axes and end angle theta(1)."""
         theta = jnp.asarray(self.quad_integral) @ z
         w = jnp.asarray(self.quad_weight)
-        theta1 = jnp.dot(jnp.asarray(self.end_integral), z)
-        return jnp.stack([jnp.dot(w, jnp.cos(theta)) - X, jnp.dot(w, jnp.sin(theta)) - Z,
-                          jnp.sin(theta1 - theta_end)])
+        return jnp.dot(w, jnp.cos(theta)), jnp.dot(w, jnp.sin(theta)), jnp.dot(jnp.asarray(self.end_integral), z)
+
+    def constraints(self, z, data):
+        X, Z, theta_end = self._plane(data)
+        X1, Z1, theta1 = self._end(z)
+        if self.loaded:
+            # Load control: the end stays on the line through (X, Z) along the force's in-plane
+            # direction (ax, az): one position condition, across it.
+            eta0 = jnp.cross(data.t0, data.e0)
+            ax, az = jnp.dot(data.a1, data.t0), jnp.dot(data.a1, eta0)
+            return jnp.stack([ax * (Z1 - Z) - az * (X1 - X), jnp.sin(theta1 - theta_end)])
+        return jnp.stack([X1 - X, Z1 - Z, jnp.sin(theta1 - theta_end)])
+
+    def load_potential(self, z, data):
+        """-f . gamma(1), with gamma(1) = p0 + X1 t0 + Z1 eta0 (see ``DarbouxProblem``)."""
+        if not self.loaded:
+            return jnp.zeros((), z.dtype)
+        X1, Z1, _ = self._end(z)
+        eta0 = jnp.cross(data.t0, data.e0)
+        return -jnp.dot(data.f1, data.p0 + X1 * data.t0 + Z1 * eta0)
 
     def regularisation(self, z):
         return jnp.zeros((), z.dtype)  # d0 = 0: the ruling regularisation vanishes
@@ -161,7 +180,7 @@ def _integrated_basis(basis, s):
 
 
 @functools.lru_cache(maxsize=32)
-def make_planar_problem(disc: Discretisation, model: Model) -> PlanarProblem:
+def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False) -> PlanarProblem:
     base = make_darboux_problem(disc, Model(width_term=model.width_term, clamp_ruling="free"))
     basis = base.basis
     xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
@@ -169,7 +188,8 @@ def make_planar_problem(disc: Discretisation, model: Model) -> PlanarProblem:
     s = (np.arange(basis.n_elem)[:, None] * h + h * 0.5 * (xg[None, :] + 1.0)).ravel()
     w = np.tile(0.5 * h * wg, basis.n_elem)
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(DarbouxProblem)}
-    fields.update(model=model, n_free=disc.n_control, n_constraints=3, groups=np.arange(disc.n_control))
+    fields.update(model=model, n_free=disc.n_control, n_constraints=2 if loaded else 3,
+                  groups=np.arange(disc.n_control), loaded=bool(loaded))
     return PlanarProblem(**fields, quad_integral=_integrated_basis(basis, s), quad_weight=w,
                          end_integral=_integrated_basis(basis, np.array([1.0]))[0])
 

@@ -37,10 +37,15 @@ GAUGE_WEIGHT = 1e2
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
-    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1"], meta_fields=[])
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class SceneData:
-    """A scene in dimensionless form: lengths / L, start clamp at the origin."""
+    """A scene in dimensionless form: lengths / L, start clamp at the origin, forces in B / L^2.
+
+    ``f1`` is the dead force on the end clamp (F L^2 / B) and ``a1`` the unit direction of the
+    line the end clamp slides along under load control; both are zero vectors for an ordinary
+    clamp (``scene_data`` always sets them; they are only read by problems built with
+    ``loaded=True``).  The continuation interpolates f1 and keeps a1 (the target's)."""
 
     wbar: jax.Array  # half width / L
     kg0: jax.Array  # reference geodesic curvature * L
@@ -50,6 +55,8 @@ class SceneData:
     p1: jax.Array
     t1: jax.Array
     e1: jax.Array
+    f1: jax.Array = None
+    a1: jax.Array = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

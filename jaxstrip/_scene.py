@@ -195,27 +195,59 @@ class Clamp:
 
 @_pytree_dataclass
 class Scene:
-    """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L."""
+    """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L.
+
+    ``end_force`` (optional, a 3-vector, force units: N for SI input) puts the end clamp under load
+    control: the clamp keeps its orientation (tangent and width direction) and its position across
+    the force, i.e. it stays on the line through ``end.position`` along the force, and slides
+    freely along that line under the dead force F.  The equilibrium is then a stationary point of
+    the total potential  Pi = E_bending - F . (gamma(L) - start.position)  on the remaining
+    conditions (five instead of six), and ``end.position``'s component along F is only the start
+    guess.  ``None`` (default) is the ordinary clamp.  The force is an array leaf like every other
+    field: changing its value (or its direction) does not recompile, and solves are
+    differentiable in it and can be vmapped over it.
+    """
 
     strip: Strip
     start: Clamp
     end: Clamp
+    end_force: np.ndarray | None = None
 
     def __post_init__(self):
+        if self.end_force is not None:
+            force = _as_float(self.end_force, "scene end_force", (3,))
+            object.__setattr__(self, "end_force", force)
+            if _concrete(force):
+                f = np.asarray(force, dtype=np.float64)
+                if not np.all(np.isfinite(f)):
+                    raise InvalidSceneError(f"scene end_force must be finite, got {f.tolist()}")
+                if not np.linalg.norm(f) > 0:
+                    raise InvalidSceneError(
+                        "scene end_force is zero: give a nonzero force (its direction is the line the "
+                        "end clamp slides along), or end_force=None for an ordinary clamp")
         leaves = [self.strip.length, self.start.position, self.end.position]
+        if self.end_force is not None:
+            leaves.append(self.end_force)
         if isinstance(self.strip, Strip) and isinstance(self.start, Clamp) and isinstance(self.end, Clamp) and _concrete(*leaves):
-            d = float(np.linalg.norm(np.asarray(self.end.position) - np.asarray(self.start.position)))
+            gap = np.asarray(self.end.position) - np.asarray(self.start.position)
+            if self.end_force is not None:
+                # Under load control only the distance across the force is prescribed: the end
+                # slides along the line through end.position parallel to the force.
+                a = np.asarray(self.end_force) / np.linalg.norm(np.asarray(self.end_force))
+                gap = gap - (gap @ a) * a
+            d = float(np.linalg.norm(gap))
             L = float(np.asarray(self.strip.length))
+            apart = "apart" if self.end_force is None else "apart across the end force"
             if d > L * (1.0 + 1e-12):
                 raise InvalidSceneError(
-                    f"clamps are {d:.6g} apart but the strip is only {L:.6g} long; move them closer"
+                    f"clamps are {d:.6g} {apart} but the strip is only {L:.6g} long; move them closer"
                 )
             if d >= L * (1.0 - TAUT_TOLERANCE):
                 # An inextensible strip one length long between points one length apart can only
                 # be the straight segment: with other tangents there is no admissible strip, and
                 # with tangents along the chord the tension is undetermined (any tension balances).
                 raise InvalidSceneError(
-                    f"clamps are {d:.6g} apart and the strip is {L:.6g} long: it would be pulled taut "
+                    f"clamps are {d:.6g} {apart} and the strip is {L:.6g} long: it would be pulled taut "
                     "(only the straight segment fits, with an undetermined tension); move the clamps closer"
                 )
 

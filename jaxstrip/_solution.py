@@ -324,8 +324,14 @@ def scene_data(scene: Scene) -> SceneData:
     t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
     p0 = jnp.asarray(scene.start.position, float)
     p1 = (jnp.asarray(scene.end.position, float) - p0) / L
+    if scene.end_force is None:
+        f1 = a1 = jnp.zeros(3)
+    else:
+        force = jnp.asarray(scene.end_force, float)
+        f1 = force * L**2 / scene.strip.bending_stiffness
+        a1 = normalise(force)
     return SceneData(
         wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
         kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
-        p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1,
+        p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1, f1=f1, a1=a1,
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 
@@ -35,30 +36,40 @@ def _is_traced(*trees):
 def _rotate_frame(data: SceneData, which: str, w):
     R = rotation_matrix(w)
     if which == "start":
-        return SceneData(data.wbar, data.kg0, data.p0, R @ data.t0, R @ data.e0, data.p1, data.t1, data.e1)
-    return SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, data.p1, R @ data.t1, R @ data.e1)
+        return dataclasses.replace(data, t0=R @ data.t0, e0=R @ data.e0)
+    return dataclasses.replace(data, t1=R @ data.t1, e1=R @ data.e1)
 
 
 def _reactions(problem: Problem, z, data, lam, mu):
     """Reactions as derivatives of the augmented Lagrangian with respect to the clamp poses, at
     fixed free unknowns: by the envelope theorem this is the derivative of the equilibrium energy
-    (the eliminated control values move with the clamps)."""
+    (the eliminated control values move with the clamps).
+
+    Under load control the objective is the total potential: its derivative in the end clamp's
+    position is the clamp's reaction across the force (it slides freely along it), and the force on
+    the strip at the end is that plus the applied force; the start clamp's force balances both."""
     def f(p0, p1, w0, w1):
         d = _rotate_frame(_rotate_frame(data, "start", w0), "end", w1)
-        d = SceneData(d.wbar, d.kg0, d.p0 + p0, d.t0, d.e0, d.p1 + p1, d.t1, d.e1)
+        d = dataclasses.replace(d, p0=d.p0 + p0, p1=d.p1 + p1)
         return problem.objective(z, d, lam, mu)
 
     zero = jnp.zeros(3)
     f0, f1, m0, m1 = jax.grad(f, argnums=(0, 1, 2, 3))(zero, zero, zero, zero)
+    if getattr(problem, "loaded", False):
+        f1 = f1 + data.f1
     return (f0, m0), (f1, m1)
 
 
-def make_any_problem(disc: Discretisation, model: Model):
-    """The discrete problem of a model's formulation (cached per settings)."""
+def make_any_problem(disc: Discretisation, model: Model, loaded: bool = False):
+    """The discrete problem of a model's formulation (cached per settings); ``loaded``: the end
+    clamp under load control (``Scene(end_force=...)``), a static choice like the model."""
     if model.formulation == "darboux":
-        return make_darboux_problem(disc, model)
+        return make_darboux_problem(disc, model, loaded=loaded)
     if model.formulation == "planar":
-        return make_planar_problem(disc, model)
+        return make_planar_problem(disc, model, loaded)
+    if loaded:
+        raise InvalidSceneError("end_force (load control) needs the Darboux formulation or the planar "
+                                "reduction; the local formulation has no load control")
     return make_problem(disc, model)
 
 
@@ -132,6 +143,9 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     sg = jax.lax.stop_gradient
     diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C))
     energy = problem.energy(z, data)
+    # Total potential (the minimised functional): the energy, less the end force's work under
+    # load control, F . (gamma(L) - start.position).
+    load = problem.load_potential(z, data) if hasattr(problem, "load_potential") else 0.0
     ok = (result == 0)
     result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
     result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
@@ -141,7 +155,8 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
                           Reaction(f1 * scale_e / length, m1 * scale_e))
     keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
     worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
-    diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst)
+    diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst,
+                potential=(energy + load) * scale_e)
     return (problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag, sg(H), sg(C))
 
 
@@ -202,7 +217,8 @@ def _default_start(problem):
 
     def start(data):
         control, (p1, t1, e1) = problem.initial_state(data)
-        data0 = SceneData(data.wbar, data.kg0, data.p0, data.t0, data.e0, p1, t1, e1)
+        # The unstressed start carries no end force: the continuation ramps it from zero.
+        data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1, f1=jnp.zeros_like(data.f1))
         return problem.compress(control, data0), data0
 
     return jax.jit(start)
@@ -266,6 +282,10 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     if init is not None and not isinstance(init, Solution):
         raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
     data = _scene_data(scene)
+    loaded = scene.end_force is not None  # load control: static, like the model
+    if loaded and method == "ipopt":
+        raise InvalidSceneError("end_force (load control) is solved with method='newton' or 'lbfgs'; "
+                                "method='ipopt' supports clamped ends only")
     concrete = not _is_traced(scene, tol)
     if model is None:
         # No more model than the scene needs: a concrete planar scene solved with the default
@@ -287,13 +307,16 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
             "equal width directions, reference_curvature 0); use model=jaxstrip.Model() for this scene"
             + (" and a Solution of the full model as init" if init is not None else ""))
     discretisation = discretisation or Discretisation()
-    problem = make_any_problem(discretisation, model)
+    problem = make_any_problem(discretisation, model, loaded)
     L = jnp.asarray(scene.strip.length, float)
     if init is not None:
         from_planar = (init.meta.problem.formulation == "planar" and isinstance(problem, DarbouxProblem)
                        and problem.formulation == "darboux" and model.clamp_ruling == "free"
                        and init.meta.problem.disc == problem.disc)
-        if init.meta.problem is not problem and not from_planar:
+        # A clamped-end Solution starts a load-controlled solve and vice versa (same unknowns).
+        other_end = (isinstance(problem, DarbouxProblem)
+                     and init.meta.problem is make_any_problem(discretisation, model, not loaded))
+        if init.meta.problem is not problem and not from_planar and not other_end:
             raise InvalidSceneError(
                 "init was solved with another model or discretisation; pass the same model= and "
                 "discretisation= as for init"
@@ -324,15 +347,22 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         ratio = jnp.asarray(init.scene.strip.length, float) / L
         old = _scene_data(init.scene)
         if isinstance(problem, DarbouxProblem):
-            # Intrinsic unknowns: the old dimensionless shape, placed at the new start.
+            # Intrinsic unknowns: the old dimensionless shape, placed at the new start.  Under load
+            # control the end force starts at init's end reaction (init is an equilibrium under
+            # it, on the line along the new force) and is ramped to the new one.
             control = init.control
-            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + old.p1, old.t1, old.e1)
+            f_start = init.reactions.end.force * L**2 / scene.strip.bending_stiffness
+            data0 = dataclasses.replace(data, p0=shift, t0=old.t0, e0=old.e0, p1=shift + old.p1, t1=old.t1,
+                                        e1=old.e1, f1=f_start)
         else:
             G0, E, d0 = init.control
             control = (shift[None] + ratio * G0, E, d0)
-            data0 = SceneData(data.wbar, data.kg0, shift, old.t0, old.e0, shift + ratio * old.p1, old.t1, old.e1)
-        # The planar reduction's three multipliers do not carry over to the six end conditions.
-        lam0 = jnp.zeros(problem.n_constraints) if from_planar else init.multipliers
+            data0 = dataclasses.replace(data, p0=shift, t0=old.t0, e0=old.e0, p1=shift + ratio * old.p1,
+                                        t1=old.t1, e1=old.e1)
+        # The planar reduction's three multipliers do not carry over to the six end conditions,
+        # nor a clamped end's to a load-controlled one's.
+        carry = not from_planar and init.meta.problem.n_constraints == problem.n_constraints
+        lam0 = init.multipliers if carry else jnp.zeros(problem.n_constraints)
         first_step = 1.0
         z0 = problem.compress(control, data0)
     tols = _tolerances(tol)
