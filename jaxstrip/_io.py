@@ -19,6 +19,7 @@ A scene file has three required tables and two optional ones::
     position = [0.7, 0.0, 0.0]
     tangent = [0.70710678118654757, 0.0, 0.70710678118654757]
     width_direction = [0.0, 1.0, 0.0]
+    force = [-1.0, 0.0, 0.0]     # optional: load control (Scene.end_force), the end slides along it
 
     [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
     method = "newton"
@@ -55,12 +56,13 @@ MIN_SAMPLES = 101
 _STRIP_REQUIRED = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio")
 _STRIP_OPTIONAL = ("reference_curvature",)
 _CLAMP_KEYS = ("position", "tangent", "width_direction")
+_END_OPTIONAL = ("force",)  # Scene.end_force
 _SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
 _MODEL_KEYS = ("width_term", "clamp_ruling")
 _TABLES = {
     "strip": _STRIP_REQUIRED + _STRIP_OPTIONAL,
     "start": _CLAMP_KEYS,
-    "end": _CLAMP_KEYS,
+    "end": _CLAMP_KEYS + _END_OPTIONAL,
     "solver": _SOLVER_KEYS,
     "model": _MODEL_KEYS,
 }
@@ -156,7 +158,7 @@ def _check_keys(table, given, allowed, required=()):
 
 
 def _clamp(name, table):
-    _check_keys(name, table, _CLAMP_KEYS, _CLAMP_KEYS)
+    _check_keys(name, table, _TABLES[name], _CLAMP_KEYS)
     values = {k: _vector(name, k, table[k]) for k in _CLAMP_KEYS}
     try:
         return Clamp(**values)
@@ -192,7 +194,14 @@ def scene_from_dict(doc: dict):
         raise InvalidSceneError(f"[strip] {str(e).removeprefix('strip ')}") from None
     start = _clamp("start", doc["start"])
     end = _clamp("end", doc["end"])
-    scene = Scene(strip, start, end)
+    force = None
+    if "force" in doc["end"]:
+        force = _vector("end", "force", doc["end"]["force"])
+    try:
+        scene = Scene(strip, start, end, end_force=force)
+    except InvalidSceneError as e:
+        raise InvalidSceneError(f"[end] {str(e).removeprefix('scene end_').removeprefix('scene ')}"
+                                if "end_force" in str(e) else str(e)) from None
 
     options = {}
     methods, constraints = _methods()
@@ -301,6 +310,8 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
         "start": {k: _host(getattr(scene.start, k)).tolist() for k in _CLAMP_KEYS},
         "end": {k: _host(getattr(scene.end, k)).tolist() for k in _CLAMP_KEYS},
     }
+    if scene.end_force is not None:
+        doc["end"]["force"] = _host(scene.end_force).tolist()
     solver = {}
     if "method" in options:
         solver["method"] = str(options["method"])
