@@ -19,7 +19,9 @@ six conditions of the second clamp,
     c = ( F_1^T (\gamma(1) - p_1),   vee(skew(F_1^T F(1))) )  = 0,
 
 imposed as equality constraints with multipliers (the multipliers are the clamp's force and
-moment).  The energy density depends only on \kappa_n, d_0, d_0' at its quadrature point, so the
+moment).  Under load control (``loaded``: ``Scene(end_force=F)``, f = F L^2 / B) the end slides
+along the line through p_1 parallel to f: the two position conditions across f replace the three
+(five in all), and the functional is the total potential Xi - f . \gamma(1).  The energy density depends only on \kappa_n, d_0, d_0' at its quadrature point, so the
 energy Hessian is banded; the constraints couple all unknowns but there are only six of them.
 
 The frame ODE is integrated with a sixth-order Magnus method on SE(3) (``_lie.py``) over

@@ -14,6 +14,8 @@ with the three end conditions (in units of L and rad)
     \int_0^1 cos(theta) ds = X,   \int_0^1 sin(theta) ds = Z,   sin(theta(1) - theta_end) = 0,
 
 X, Z the end position in the start clamp's (t_0, eta_0) axes and theta_end the end tangent's angle.
+Under load control (an in-plane end force f, ``loaded``) the two position conditions become the
+one across f, and the functional is Xi - f . gamma(1).
 The last condition is the in-plane component of the Darboux formulation's rotational end condition
 (the vee of the rotation mismatch is sin of the angle about the width axis), so both formulations
 have the same discrete equilibria on the same spline space of kappa = kappa_n.

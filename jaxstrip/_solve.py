@@ -231,7 +231,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     """Static equilibrium of a clamped developable strip.
 
     Args:
-      scene: the strip and its two clamps.
+      scene: the strip and its two clamps (with ``end_force``: the end clamp under load control,
+        see ``Scene``; newton and lbfgs, the Darboux formulation or the planar reduction).
       method: ``"newton"`` (exact Hessian, default), ``"lbfgs"`` (optax L-BFGS on the same
         functional) or ``"ipopt"`` (IPOPT through cyipopt on the same functional, the paper's
         solver: a host-side cross-check that cannot be jitted, vmapped or differentiated; needs

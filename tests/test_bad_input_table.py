@@ -70,6 +70,14 @@ ROWS = [
     ("clamps one length apart, straight", lambda: scene(js.Clamp([0, 0, 1.0], [0, 0, 1], [0, 1, 0]),
                                                         start=js.Clamp([0, 0, 0], [0, 0, 1], [0, 1, 0])),
      ("error", "pulled taut")),
+    # load control (Scene(end_force=...))
+    ("non-finite end force", lambda: js.Scene(ST, START, js.Clamp([0.7, 0, 0], [1, 0, 0], [0, 1, 0]),
+                                              end_force=[float("nan"), 0, 0]), ("error", "end_force must be finite")),
+    ("zero end force", lambda: js.Scene(ST, START, js.Clamp([0.7, 0, 0], [1, 0, 0], [0, 1, 0]), end_force=[0, 0, 0]),
+     ("error", "end_force is zero")),
+    ("end force line farther than the length", lambda: js.Scene(ST, START, js.Clamp([0, 0, 1.5], [1, 0, 0], [0, 1, 0]),
+                                                                 end_force=[1.0, 0, 0]),
+     ("error", "apart across the end force but")),
     # degenerate scenes that have an answer
     ("coincident clamps, equal frames (a ring)", lambda: scene(js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])), ("solve", ring)),
     ("coincident clamps, opposite tangents", lambda: scene(js.Clamp([0, 0, 0], [-1, 0, 0], [0, 1, 0])),
