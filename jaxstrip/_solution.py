@@ -115,6 +115,7 @@ class Solution:
                    formulation=self.meta.problem.formulation,
                    width_term=self.meta.problem.model.width_term,
                    clamp_ruling=self.meta.problem.model.clamp_ruling,
+                   load_control=bool(getattr(self.meta.problem, "loaded", False)),
                    n_control=self.meta.problem.disc.n_control, degree=self.meta.problem.disc.degree,
                    n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged, reason=self.reason)
         if "ipopt_status" in out and np.ndim(out["ipopt_status"]) == 0:

@@ -166,9 +166,9 @@ def test_buckled_planar(planar):
 def test_straight_is_unstable_after_buckling(planar):
     """Above P_cr the straight strip is still an equilibrium, now unstable: Newton on the KKT
     conditions (stationary=True) started on it stays there and says so.  By symmetry the gradient
-    there is exactly zero, so the default minimiser started on it stops at once too (its saddle
-    escape acts only at an indefinite shifted Hessian, and the augmented Hessian is positive
-    definite here), and says so as well: it is never reported stable."""
+    there is exactly zero, so the default minimiser started on it stops at once too (its
+    convergence test passes on the first iteration, before its saddle escape is tried), and says so
+    as well: it is never reported stable."""
     straight = planar[0.9]
     for r in (1.2, 1.5):
         for stationary in (True, False):
@@ -177,12 +177,15 @@ def test_straight_is_unstable_after_buckling(planar):
             _, x, _ = sol.sample(11)
             assert np.max(np.abs(np.asarray(x)[:, 2])) < 1e-12 * L
             assert not bool(sol.stats["stable"]) and float(sol.stats["stability_eigenvalue"]) < 0
-    # A tiny imperfection (the end clamp tilted by 1e-6 rad) lets the default minimiser leave it.
-    tilt = 1e-6
+    # An imperfection lets it leave: the end clamp tilted by 1e-3 rad (1e-4 rad is not enough: the
+    # continuation then fails at the sharp imperfect bifurcation), then the tilt removed again.
+    tilt = 1e-3
     end = js.Clamp([L, 0.0, 0.0], [math.cos(tilt), 0.0, math.sin(tilt)], [0.0, 1.0, 0.0])
-    sol = js.solve(js.Scene(STRIP, START, end, end_force=[-1.2 * P_CR, 0.0, 0.0]), init=straight)
+    bent = js.solve(js.Scene(STRIP, START, end, end_force=[-1.2 * P_CR, 0.0, 0.0]), init=straight)
+    assert bent.converged and bool(bent.stats["stable"])
+    sol = js.solve(column(1.2), init=bent)
     assert sol.converged and bool(sol.stats["stable"])
-    assert abs(float(sol.energy) / closed_form(1.2 * P_CR)["energy"] - 1) < 1e-4
+    assert abs(float(sol.energy) / closed_form(1.2 * P_CR)["energy"] - 1) < 1e-6
 
 
 # ------------------------------------------------------------------ the full (Darboux) model
@@ -263,3 +266,18 @@ def test_scene_file_round_trip(tmp_path):
     path.write_text(bad)
     with pytest.raises(js.InvalidSceneError, match=r"\[end\] force"):
         js.load_scene(path)
+
+
+def test_derivative_in_the_force():
+    """The force is scene data: forward mode through the solve gives dPi/dP, by the envelope
+    theorem the chord x(L) (Pi = E + P x(L) for F = (-P, 0, 0)), here against the closed form."""
+    ratio = 1.2
+
+    def potential(P):
+        scene = js.Scene(STRIP, START, END, end_force=jnp.stack([-P, 0.0, 0.0]))
+        return js.solve(scene, model=js.Model(formulation="planar")).diagnostics["potential"]
+
+    value, slope = jax.jvp(potential, (jnp.asarray(ratio * P_CR),), (jnp.asarray(1.0),))
+    ref = closed_form(ratio * P_CR)
+    assert abs(float(value) / (ref["energy"] + ratio * P_CR * ref["chord"]) - 1) < 1e-6
+    assert abs(float(slope) / ref["chord"] - 1) < 1e-6
