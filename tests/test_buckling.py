@@ -150,7 +150,7 @@ def test_buckled_planar(planar):
         assert abs(x[-1, 0] / ref["chord"] - 1) < 1e-6
         assert np.max(np.abs(x[-1, 1:])) < 1e-10 * L
         # The mid-height is a pointwise value of the default 20-value splines: measured errors
-        # 1e-8 (1.2 P_cr) and 1.6e-6 (1.5 P_cr, alpha = 99 degrees); the chord and the energy,
+        # 1.4e-7 (1.2 P_cr) and 1.6e-6 (1.5 P_cr, alpha = 99 degrees); the chord and the energy,
         # integrals, are within 1e-7.
         assert abs(abs(x[100, 2]) / ref["height"] - 1) < (1e-6 if r < 1.4 else 3e-6)
         assert abs(float(sol.energy) / ref["energy"] - 1) < 1e-6
@@ -281,3 +281,16 @@ def test_derivative_in_the_force():
     ref = closed_form(ratio * P_CR)
     assert abs(float(value) / (ref["energy"] + ratio * P_CR * ref["chord"]) - 1) < 1e-6
     assert abs(float(slope) / ref["chord"] - 1) < 1e-6
+
+
+def test_vmap_over_the_force():
+    """One vmapped solve over two loads (the force is an array leaf: no recompilation per value)."""
+    ratios = (1.2, 1.5)
+
+    def energy(P):
+        scene = js.Scene(STRIP, START, END, end_force=jnp.stack([-P, 0.0 * P, 0.0 * P]))
+        return js.solve(scene, model=js.Model(formulation="planar")).energy
+
+    E = jax.vmap(energy)(jnp.asarray(ratios) * P_CR)
+    for e, r in zip(np.asarray(E), ratios):
+        assert abs(float(e) / closed_form(r * P_CR)["energy"] - 1) < 1e-6
