@@ -54,7 +54,8 @@ def _width_estimate(sol):
     from ._solve import make_any_problem
 
     problem = sol.meta.problem
-    wunderlich = make_any_problem(problem.disc, dataclasses.replace(problem.model, width_term="wunderlich"))
+    wunderlich = make_any_problem(problem.disc, dataclasses.replace(problem.model, width_term="wunderlich"),
+                                  getattr(problem, "loaded", False))
     data = scene_data(sol.scene)
     z = problem.compress(sol.control, data)
     e_s = float(problem.bending_energy(z, data))
