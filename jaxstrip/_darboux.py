@@ -123,6 +123,20 @@ class DarbouxProblem:
     def n_steps(self):
         return self.step_basis.shape[0]
 
+    def metric(self):
+        """The L2 metric of the unknown fields, int (dkappa_n^2 + dd0^2) ds = dz^T M dz: the spline
+        mass matrix per field (pinned d0 ends removed).  Stability eigenvalues are measured
+        against it (``stats["stability_eigenvalue"]``), so that they approximate the continuous
+        Rayleigh quotient (units B / L) instead of depending on the spline basis' scaling."""
+        b = self.basis
+        V, w = np.asarray(b.values[0]), np.asarray(b.weight)
+        G = V.T @ (w[:, None] * V)
+        Ga = G[1:-1, 1:-1] if self.model.clamp_ruling == "fixed" else G
+        n1, n2 = G.shape[0], Ga.shape[0]
+        M = np.zeros((n1 + n2, n1 + n2))
+        M[:n1, :n1], M[n1:, n1:] = G, Ga
+        return M
+
     # ------------------------------------------------------------------ unknowns
     def expand(self, z, data=None):
         """Full control values (kappa_n (n,), d0 (n,)) from the free unknowns."""

@@ -19,13 +19,12 @@ constraint manifold *relative to the L2 norm of the perturbed fields* (kappa_n a
     lambda = min_{C dz = 0} (dz^T H dz) / (dz^T M dz),   M = int N_i N_j ds (per field),
 
 (units B / L; 0 at a fold; in the planar reduction 1 at zero load, where the elastica's Hessian
-is M itself).  The solver's own
-``stats["stability_eigenvalue"]`` measures dz in the Euclidean norm of the spline control values,
-in which the B-splines' high-frequency combinations have a tiny mass (the smallest eigenvalue of
-the mass matrix M is 3.5e-4 for the default 20 quintic control values): that eigenvalue sits at
-that floor along a whole branch and says nothing about the approach of a fold, though its sign
-is the same (Sylvester's law of inertia).  The relative one converges under refinement to the
-continuous Rayleigh quotient and falls to zero like sqrt(distance) approaching a fold
+is M itself): ``stats["stability_eigenvalue"]`` of every solve (since session 5; before, it
+measured dz in the Euclidean norm of the spline control values, in which the B-splines'
+high-frequency combinations have a tiny mass, so that it sat near the smallest eigenvalue of M,
+3.5e-4 for 20 quintic control values, along a whole branch, with the same sign by Sylvester's law
+of inertia).  The relative one converges under refinement to the continuous Rayleigh quotient and
+falls to zero like sqrt(distance) approaching a fold
 (tests/test_snap_through.py checks it against a finite-difference second variation).
 """
 
@@ -35,9 +34,7 @@ import dataclasses
 import sys
 
 import numpy as np
-import scipy.linalg
 
-from ._darboux import DarbouxProblem
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Solution
 from ._solve import solve
@@ -80,33 +77,11 @@ class Path:
 
 def stability_measure(sol: Solution) -> float:
     """Smallest eigenvalue of the Hessian on the constraint manifold relative to the L2 norm of
-    the unknown fields (units B / L; see the module docstring), from ``sol.hessian`` and
-    ``sol.constraint_jacobian``.
-
-    For the Darboux formulation and its planar reduction the unknowns are B-spline control values
-    of kappa_n (and d0), and the metric is their mass matrix M = int N_i N_j ds (exact with the
-    basis' Gauss rule).  Other formulations fall back to ``stats["stability_eigenvalue"]`` (the
-    Euclidean norm of the unknowns)."""
-    problem = sol.meta.problem
-    H = np.asarray(sol.hessian, dtype=float)
-    C = np.asarray(sol.constraint_jacobian, dtype=float)
-    if not isinstance(problem, DarbouxProblem) or H.ndim != 2:
-        return float(np.asarray(sol.stats["stability_eigenvalue"]))
-    b = problem.basis
-    V, w = np.asarray(b.values[0]), np.asarray(b.weight)
-    G = V.T @ (w[:, None] * V)
-    if problem.formulation == "planar":
-        M = G  # unknowns: kappa only (d0 = 0)
-    else:
-        Ga = G[1:-1, 1:-1] if problem.model.clamp_ruling == "fixed" else G  # pinned d0 ends removed
-        M = scipy.linalg.block_diag(G, Ga)
-    if M.shape != H.shape or not np.all(np.isfinite(H)) or not np.all(np.isfinite(C)):
-        return float(np.asarray(sol.stats["stability_eigenvalue"]))
-    _, _, Vt = np.linalg.svd(C, full_matrices=True)
-    Z = Vt[C.shape[0]:].T  # orthonormal basis of the tangent space of the clamp conditions
-    # The penalty part mu C^T C of H vanishes on that space; symmetrise against round-off.
-    A = Z.T @ H @ Z
-    return float(scipy.linalg.eigh(0.5 * (A + A.T), Z.T @ M @ Z, eigvals_only=True)[0])
+    the unknown fields (units B / L; see the module docstring): ``stats["stability_eigenvalue"]``,
+    which the solver computes against ``problem.metric()`` (the splines' mass matrix) for the
+    Darboux formulation and its planar reduction, and against the Euclidean norm of the unknowns
+    for the local formulation."""
+    return float(np.asarray(sol.stats["stability_eigenvalue"]))
 
 
 def _fold_estimate(stab, i):
@@ -151,7 +126,7 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
     prev = init
     for i, pose in enumerate(poses):
         try:
-            sc = Scene(scene.strip, scene.start, pose)
+            sc = dataclasses.replace(scene, end=pose)  # keeps end_force (load control)
         except InvalidSceneError as e:
             raise InvalidSceneError(f"end pose {i}: {e}") from None
         scenes.append(sc)

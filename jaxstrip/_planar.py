@@ -89,6 +89,9 @@ class PlanarProblem(DarbouxProblem):
 
     formulation = "planar"
 
+    def metric(self):
+        return self.mass  # unknowns: kappa only
+
     def expand(self, z, data=None):
         return z, jnp.zeros_like(z)
 

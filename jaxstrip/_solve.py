@@ -73,7 +73,15 @@ def make_any_problem(disc: Discretisation, model: Model, loaded: bool = False):
     return make_problem(disc, model)
 
 
-def _hessian_diagnostics(H, C):
+def _hessian_diagnostics(H, C, M=None):
+    """Condition of the factorised matrix, and the second variation on the constraint manifold.
+
+    ``stability_eigenvalue`` is the smallest eigenvalue of Z^T H Z relative to the metric Z^T M Z
+    of the unknown fields (M: ``problem.metric()``, the L2 norm of kappa_n and d0; Z an orthonormal
+    basis of null(C)): min (dz^T H dz) / (dz^T M dz) over the perturbations that keep the clamps,
+    in units B / L.  It has the sign of the Euclidean eigenvalue (Sylvester's law of inertia), so
+    ``stable`` is the same either way, but it converges under refinement and falls to zero at a
+    fold, while the Euclidean one sits near the mass matrix's smallest eigenvalue."""
     # Condition number of the Jacobi-scaled Hessian, the matrix the Newton solver factorises.
     D = jnp.sqrt(jnp.maximum(jnp.abs(jnp.diag(H)), 1e-30))
     eig = jnp.linalg.eigvalsh(H / D[:, None] / D[None, :])
@@ -83,9 +91,18 @@ def _hessian_diagnostics(H, C):
     # regular point of the scene -> equilibrium map (so that implicit derivatives exist).
     red, c_cond = constrained_spectrum(H, C)
     singular = is_singular(red, c_cond)  # then stability is not decided by the second variation
+    lam = red[0]
+    if M is not None:
+        k = C.shape[0]
+        Z = jnp.linalg.svd(C, full_matrices=True)[2][k:].T
+        A = Z.T @ H @ Z
+        Lm = jnp.linalg.cholesky(Z.T @ jnp.asarray(M) @ Z)
+        X = jax.scipy.linalg.solve_triangular(Lm, jax.scipy.linalg.solve_triangular(Lm, 0.5 * (A + A.T), lower=True).T,
+                                              lower=True)
+        lam = jnp.linalg.eigvalsh(0.5 * (X + X.T))[0]
     return dict(hessian_condition=absmax / absmin, hessian_min_eigenvalue=eig[0],
-                stability_eigenvalue=red[0], reduced_condition=jnp.max(jnp.abs(red)) / jnp.min(jnp.abs(red)),
-                clamp_jacobian_condition=c_cond, stable=(red[0] > 0) & ~singular, singular=singular)
+                stability_eigenvalue=lam, reduced_condition=jnp.max(jnp.abs(red)) / jnp.min(jnp.abs(red)),
+                clamp_jacobian_condition=c_cond, stable=(lam > 0) & ~singular, singular=singular)
 
 
 def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
@@ -114,7 +131,7 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
         geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
         clamp_closure=jnp.max(jnp.abs(c)),
         regularity_margin=1.0 - jnp.max(jnp.abs(ev["regularity"])),
-        **_hessian_diagnostics(H, C),
+        **_hessian_diagnostics(H, C, problem.metric()),
     )
 
 
@@ -127,7 +144,7 @@ def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
     zero = jnp.zeros((), z.dtype)
     return dict(stretch=zero, speed_deviation=zero, developability=zero, geodesic_curvature=zero,
                 clamp_closure=jnp.max(jnp.abs(problem.constraints(z, data))),
-                regularity_margin=jnp.ones((), z.dtype), **_hessian_diagnostics(H, C))
+                regularity_margin=jnp.ones((), z.dtype), **_hessian_diagnostics(H, C, problem.metric()))
 
 
 def _diagnostics(problem, z, data, lam, mu, H, C):

@@ -100,6 +100,10 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
     if not fields:
         raise InvalidSceneError(f"sweep needs at least one field to sweep; one of {', '.join(SWEEP_FIELDS)}")
+    if scene.end_force is not None:
+        raise InvalidSceneError("sweep does not take a scene under load control (end_force); vmap js.solve over "
+                                "the scene yourself (jax.vmap(lambda F: js.solve(dataclasses.replace(scene, "
+                                "end_force=F), throw=False)))")
     unknown = sorted(set(fields) - set(SWEEP_FIELDS))
     if unknown:
         raise InvalidSceneError(f"cannot sweep {', '.join(unknown)}: choose from {', '.join(SWEEP_FIELDS)}")

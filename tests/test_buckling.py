@@ -294,3 +294,16 @@ def test_vmap_over_the_force():
     E = jax.vmap(energy)(jnp.asarray(ratios) * P_CR)
     for e, r in zip(np.asarray(E), ratios):
         assert abs(float(e) / closed_form(r * P_CR)["energy"] - 1) < 1e-6
+
+
+def test_path_keeps_the_load_and_sweep_refuses_it(planar):
+    """js.path follows poses of a load-controlled end (the force stays on); js.sweep refuses a
+    loaded scene with a message that says what to do instead."""
+    scene = column(1.2)
+    poses = js.interpolate_poses(END, END.moved([0.0, 0.0, 0.0], [0.0, -0.05, 0.0]), 2)
+    p = js.path(scene, poses, init=planar[1.2])
+    assert p.completed and all(s.scene.end_force is not None for s in p.solutions)
+    assert all(bool(s.stats["load_control"]) for s in p.solutions)
+    assert np.allclose(np.asarray(p.solutions[-1].reactions.end.force)[0], -1.2 * P_CR, rtol=1e-8)
+    with pytest.raises(js.InvalidSceneError, match="sweep does not take a scene under load control"):
+        js.sweep(scene, width=[0.05, 0.1])
