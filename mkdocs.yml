@@ -21,6 +21,7 @@ nav:
       - Speed benchmark: benchmark.md
       - Work–precision against IPOPT: work_precision.md
       - Width sweeps: width_sweep.md
+      - Stability maps: stability_map.md
   - API reference: api.md
   - Dependencies: dependencies.md
   - Status and hand-over: status.md
