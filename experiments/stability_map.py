@@ -436,7 +436,7 @@ def chart(data, method, path):
                                               "other": "converged: another equilibrium",
                                               "no reference": "converged, no reference",
                                               "failed": "failed (letter: reason)",
-                                              "not run": "not run (subgrid)"}[k]) for k in COLOURS]
+                                              "not run": "not run (subgrid, or not reached)"}[k]) for k in COLOURS]
     handles.append(plt.Line2D([], [], marker="o", color="black", ls="", label="unstable (stats['stable'] False)"))
     handles.append(plt.Line2D([], [], marker="s", color="black", ls="", ms=3, label="reference from stationary=True"))
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
@@ -467,8 +467,8 @@ def tables(data, methods, hard):
     cells = data["cells"]
     out.append("| method | panel | reference | other equilibrium | converged, no reference | failed | not run | "
                "unstable (of converged) | median time (ms) | max time (s) | median iterations | "
-               "largest shape / energy deviation of the reference cells |")
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+               "largest shape / energy deviation of the reference cells | converged below the bound a²/2 |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for m in methods:
         for axis in AXES + ("all",):
             every = [c["methods"][m] for c in cells.values() if axis == "all" or c["axis"] == axis]
@@ -485,7 +485,7 @@ def tables(data, methods, hard):
             devs = (f"{max(r['shape_deviation'] for r in same):.0e} / {max(r['energy_deviation'] for r in same):.0e}"
                     if same else "—")
             out.append(f"| {m} | {label} | {n['reference']} | {n['other']} | {n['no reference']} | {n['failed']} | "
-                       f"{n['not run']} | {uns} / {len(conv)} | {1e3 * np.median(t):.0f} | {max(t):.1f} | {np.median(it):.0f} | {devs} |")
+                       f"{n['not run']} | {uns} / {len(conv)} | {1e3 * np.median(t):.0f} | {max(t):.1f} | {np.median(it):.0f} | {devs} | {sum(bool(r.get('below_bound')) for r in conv)} |")
     out.append("")
     out.append("Failures by reason (all panels):")
     out.append("")
@@ -506,15 +506,18 @@ def tables(data, methods, hard):
     out.append("Other equilibria (converged, differs from the reference: shape deviation / L, relative energy deviation, "
                "energy, reference energy, stable):")
     out.append("")
-    out.append("| method | cell | shape deviation | energy deviation | E / (B/L) | E_ref / (B/L) | stable |")
-    out.append("|---|---|---|---|---|---|---|")
+    out.append("| method | cell | shape deviation | energy deviation | E / (B/L) | E_ref / (B/L) | stable | "
+               "largest constraint violation | below the bound a²/2 (impossible) |")
+    out.append("|---|---|---|---|---|---|---|---|---|")
     for m in methods:
         for c in cells.values():
             r = c["methods"][m]
             if r["class"] == "other":
                 out.append(f"| {m} | {c['axis']} s={c['shortening']:g} a={c['angle'] / math.pi:.3g}π | "
                            f"{r['shape_deviation']:.1e} | {r['energy_deviation']:.1e} | {r['energy']:.6g} | "
-                           f"{c['reference_energy']:.6g} | {'yes' if r['stable'] else 'no'} |")
+                           f"{c['reference_energy']:.6g} | {'yes' if r['stable'] else 'no'} | "
+                           f"{r.get('max_constraint_violation') or float('nan'):.1e} | "
+                           f"{'**yes**' if r.get('below_bound') else 'no'} |")
     out.append("")
     out.append("References that needed `stationary=True` or do not exist, and the bending panel's check against "
                "the exact elastica:")
@@ -583,6 +586,15 @@ def _jsonable(o):
     return o
 
 
+def lower_bound(axis, a):
+    """A solver-free lower bound on the energy (units B/L): the centre line of a strip without
+    reference curvature is a geodesic, so its curvature is |kappa_n|, and a curve whose tangent
+    turns by the angle a between the end tangents has int |kappa| ds >= a, hence (Cauchy-Schwarz,
+    L = 1, V >= 1, (1 + d0^2)^2 >= 1)  E >= (1/2) int kappa_n^2 ds >= a^2 / 2.  The twisting
+    panel's end tangents are parallel (bound 0)."""
+    return 0.5 * a * a if axis in ("bending", "in-plane") else 0.0
+
+
 def merge(paths):
     """One data set from the JSONs of parts run in parallel: the cells' methods are united (the
     first file that has a method for a cell wins), the hard cases concatenated, the wall time is
@@ -608,7 +620,10 @@ def merge(paths):
     order = list(METHODS)
     out["methods"] = sorted(out["methods"], key=order.index)
     for c in out["cells"].values():  # classify again with this file's tolerances
+        bound = lower_bound(c["axis"], c["angle"])
         for r in c["methods"].values():
+            if r.get("converged") and r.get("energy") is not None:
+                r["below_bound"] = bool(r["energy"] < bound * (1.0 - 1e-6))
             if r["class"] in ("reference", "other") and "shape_deviation" in r:
                 ok = r["shape_deviation"] <= SHAPE_TOL and r["energy_deviation"] <= ENERGY_TOL
                 r["class"] = "reference" if ok else "other"
