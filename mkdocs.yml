@@ -23,6 +23,7 @@ nav:
       - Width sweeps: width_sweep.md
       - What the automatic model choices save: model_selection.md
       - Paths and snap-through: paths.md
+      - Stability maps: stability_map.md
   - API reference: api.md
   - Dependencies: dependencies.md
   - Status and hand-over: status.md
