@@ -56,6 +56,16 @@ __all__ = ["DarbouxProblem", "make_darboux_problem"]
 RULING_REGULARISATION = 1e-10
 # Smallest bending angle (rad) of the pre-bent start state (see ``initial_state``).
 MIN_PREBEND = 0.5
+# Start states that turn by more than pi pay LOOP_PENALTY (|c| - pi)^2 in the fit: a pure end
+# shortening (end tangent parallel to the start's) is fitted as well by the full loop c = 2 pi
+# (rotation matched, position off by the chord) as by a slightly bent arc, and the continuation
+# from the loop ends on a looped equilibrium (E = 53.3 B/L at chord 0.7, against 12.85 for the
+# buckled strip).  Scenes that do need a loop (coincident clamps: the ring) still get one.
+LOOP_PENALTY = 0.1
+
+
+def loop_penalty(c):
+    return LOOP_PENALTY * jnp.maximum(jnp.abs(c) - jnp.pi, 0.0) ** 2
 
 
 def _regularity_variable(data, d0, d0p):
@@ -335,6 +345,7 @@ class DarbouxProblem:
         # Prefer the least bent and least twisted state among equally good fits (ties on the
         # grid, e.g. the two arcs of a planar scene), so the choice is deterministic.
         cost = jnp.sum(rot**2, axis=1) + jnp.sum((p - pt) ** 2, axis=1) + 1e-9 * (c**2 + eta**2)
+        cost = cost + loop_penalty(c)
         # A planar scene (end in the start clamp's bending plane, turned only about the width
         # axis) starts from a planar arc, so that it stays planar: a helix may fit better (e.g. a
         # pure end shortening) but leads to a 3D branch.

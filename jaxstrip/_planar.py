@@ -53,6 +53,8 @@ __all__ = ["PlanarProblem", "make_planar_problem", "is_planar", "planar_equilibr
 # p + 1): with 10 points the end position of uniform arcs up to kappa L = 4 pi is exact to
 # round-off (1e-16; checked against sin(c)/c, (1 - cos c)/c).
 N_QUAD = 10
+# ... and of the independent check of the end pose (``end_pose_error``).
+N_CHECK = 30
 # Tolerance of the planarity test, relative (positions / L, unit vectors).
 PLANAR_TOL = 1e-12
 
@@ -86,6 +88,8 @@ class PlanarProblem(DarbouxProblem):
     quad_weight: np.ndarray = None  # (Q,)
     end_integral: np.ndarray = None  # (n,): int_0^1 N_i ds
     mass: np.ndarray = None  # (n, n): int_0^1 N_i N_j ds (Gauss, exact): Xi = z^T M z / 2
+    check_integral: np.ndarray = None  # as quad_integral on N_CHECK points per span (end_pose_error)
+    check_weight: np.ndarray = None
 
     formulation = "planar"
 
@@ -156,6 +160,24 @@ class PlanarProblem(DarbouxProblem):
         H = M - (Iq.T * (w * (lam[0] * cs + lam[1] * sn))) @ Iq - lam[2] * jnp.sin(a) * jnp.outer(e, e)
         return g, c, C, H
 
+    def end_pose_error(self, z, data):
+        """How far the strip's end is from the end clamp, independently of the end conditions:
+        the position by a quadrature N_CHECK / N_QUAD times finer (units L; across the force line
+        under load control) and the end tangent's angle to the clamp's without the sine (rad).
+        It catches a quadrature too coarse for the curvature and an end tangent turned by pi, both
+        of which satisfy the end conditions."""
+        X, Z, theta_end = self._plane(data)
+        theta = jnp.asarray(self.check_integral) @ z
+        w = jnp.asarray(self.check_weight)
+        dX, dZ = jnp.dot(w, jnp.cos(theta)) - X, jnp.dot(w, jnp.sin(theta)) - Z
+        if self.loaded:
+            eta0 = jnp.cross(data.t0, data.e0)
+            pos = jnp.abs(jnp.dot(data.a1, data.t0) * dZ - jnp.dot(data.a1, eta0) * dX)
+        else:
+            pos = jnp.sqrt(dX * dX + dZ * dZ)
+        a = jnp.dot(jnp.asarray(self.end_integral), z) - theta_end
+        return jnp.maximum(pos, jnp.abs(jnp.arctan2(jnp.sin(a), jnp.cos(a))))
+
     def regularisation(self, z):
         return jnp.zeros((), z.dtype)  # d0 = 0: the ruling regularisation vanishes
 
@@ -188,13 +210,14 @@ class PlanarProblem(DarbouxProblem):
     def initial_state(self, data):
         """The uniform arc (constant kappa = c, |c| >= MIN_PREBEND) whose end pose best fits the
         requested one (as the Darboux start state restricted to planar arcs), closed form."""
-        from ._darboux import MIN_PREBEND
+        from ._darboux import MIN_PREBEND, loop_penalty
 
         X, Z, theta_end = self._plane(data)
         cs = np.linspace(-4.0 * np.pi, 4.0 * np.pi, 161)
         cs = jnp.asarray(cs[np.abs(cs) >= MIN_PREBEND])
         x1, z1 = jnp.sin(cs) / cs, (1.0 - jnp.cos(cs)) / cs
         cost = jnp.sin(0.5 * (cs - theta_end)) ** 2 * 4.0 + (x1 - X) ** 2 + (z1 - Z) ** 2 + 1e-9 * cs**2
+        cost = cost + loop_penalty(cs)  # as the Darboux start state (see _darboux.LOOP_PENALTY)
         c = cs[jnp.argmin(cost)]
         k = jnp.full(self.n, 1.0) * c
         eta0 = jnp.cross(data.t0, data.e0)
@@ -384,15 +407,21 @@ def _integrated_basis(basis, s):
 def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False) -> PlanarProblem:
     base = make_darboux_problem(disc, Model(width_term=model.width_term, clamp_ruling="free"))
     basis = base.basis
-    xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
     h = 1.0 / basis.n_elem
-    s = (np.arange(basis.n_elem)[:, None] * h + h * 0.5 * (xg[None, :] + 1.0)).ravel()
-    w = np.tile(0.5 * h * wg, basis.n_elem)
+
+    def rule(points):
+        xg, wg = np.polynomial.legendre.leggauss(points)
+        return ((np.arange(basis.n_elem)[:, None] * h + h * 0.5 * (xg[None, :] + 1.0)).ravel(),
+                np.tile(0.5 * h * wg, basis.n_elem))
+
+    s, w = rule(N_QUAD)
+    s_check, w_check = rule(N_CHECK)
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(DarbouxProblem)}
     fields.update(model=model, n_free=disc.n_control, n_constraints=2 if loaded else 3,
                   groups=np.arange(disc.n_control), loaded=bool(loaded))
     B0, wq = np.asarray(basis.values[0]), np.asarray(basis.weight)
     return PlanarProblem(**fields, quad_integral=_integrated_basis(basis, s), quad_weight=w,
                          end_integral=_integrated_basis(basis, np.array([1.0]))[0],
-                         mass=B0.T @ (wq[:, None] * B0))
+                         mass=B0.T @ (wq[:, None] * B0), check_integral=_integrated_basis(basis, s_check),
+                         check_weight=w_check)
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
-from ._geometry import rotation_matrix
+from ._geometry import frame_matrix, rotation_matrix
 from ._darboux import DarbouxProblem, make_darboux_problem
 from ._planar import PlanarProblem, is_planar, make_planar_problem, planar_equilibrium
 from ._problem import Problem, SceneData, make_problem
@@ -130,9 +130,22 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
         developability=jnp.max(dev),
         geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
         clamp_closure=jnp.max(jnp.abs(c)),
+        end_pose_error=_end_pose_error(problem, F[-1], x[-1], data),
         regularity_margin=1.0 - jnp.max(jnp.abs(ev["regularity"])),
         **_hessian_diagnostics(H, C, problem.metric()),
     )
+
+
+def _end_pose_error(problem, F_end, x_end, data):
+    """How far the sampled end is from the end clamp: position (units L; across the force line
+    under load control) and the angle of the frame mismatch (rad, not its sine: the rotational end
+    conditions vee(skew(R)) = 0 also hold for a frame turned by pi)."""
+    d = x_end - data.p1
+    if getattr(problem, "loaded", False):
+        d = d - jnp.dot(d, data.a1) * data.a1
+    R = frame_matrix(data.t1, data.e1).T @ F_end
+    angle = jnp.arccos(jnp.clip(0.5 * (jnp.trace(R) - 1.0), -1.0, 1.0))
+    return jnp.maximum(jnp.linalg.norm(d), angle)
 
 
 def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
@@ -144,6 +157,7 @@ def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
     zero = jnp.zeros((), z.dtype)
     return dict(stretch=zero, speed_deviation=zero, developability=zero, geodesic_curvature=zero,
                 clamp_closure=jnp.max(jnp.abs(problem.constraints(z, data))),
+                end_pose_error=problem.end_pose_error(z, data),
                 regularity_margin=jnp.ones((), z.dtype), **_hessian_diagnostics(H, C, problem.metric()))
 
 
@@ -169,8 +183,17 @@ def _diagnostics(problem, z, data, lam, mu, H, C):
     )
 
 
-def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length):
-    """Energy, reactions and diagnostics of a solver's end point (shared by every method)."""
+def closure_tolerance(ctol):
+    """The largest end pose error of an equilibrium: 100 times the constraint tolerance, at least
+    1e-8 (L or rad).  The end conditions themselves are met to ctol; the independent measure
+    differs from them by integration error (1e-12 on default settings) unless the quadrature is
+    too coarse for the curvature or the end frame is turned by pi."""
+    return jnp.maximum(1e-8, 100.0 * jnp.asarray(ctol, float))
+
+
+def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol):
+    """Energy, reactions and diagnostics of a solver's end point (shared by every method).
+    ``closure_tol``: the largest end pose error (``_end_pose_error``) of an equilibrium."""
     sg = jax.lax.stop_gradient
     diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C))
     energy = problem.energy(z, data)
@@ -180,6 +203,8 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     ok = (result == 0)
     result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
     result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
+    if "end_pose_error" in diag:
+        result = jnp.where((result == 0) & ~(diag["end_pose_error"] <= closure_tol), int(RESULTS.end_pose_missed), result)
     (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
     scale_e = bending_stiffness / length
     reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
@@ -200,7 +225,7 @@ def _compiled(problem: Problem, opts: SolverOptions):
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
         stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step)
         return _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, stage.hessian,
-                       stage.jacobian, steps, stages, bending_stiffness, length)
+                       stage.jacobian, steps, stages, bending_stiffness, length, closure_tolerance(tols.constraint))
 
     return jax.jit(run)
 
@@ -222,7 +247,8 @@ def _compiled_planar(problem: PlanarProblem, opts: SolverOptions, cold: bool):
         # The matrix the general driver factorises (and reports): H + mu0 C^T C.
         mu = tols.mu0
         out = _finish(problem, z, lam, mu, result, data, H + mu * (C.T @ C), C, steps, stages,
-                      scene.strip.bending_stiffness, jnp.asarray(scene.strip.length, float))
+                      scene.strip.bending_stiffness, jnp.asarray(scene.strip.length, float),
+                      closure_tolerance(tols.constraint))
         accept = (out[3] == 0) & out[6]["stable"]
         return (*out, accept)
 
@@ -234,10 +260,10 @@ def _compiled_ipopt_finish(problem: Problem):
     """Jitted post-processing of an IPOPT end point: the Hessian of the Lagrangian (of the
     penalised objective for the penalty variant) and the constraint Jacobian, then ``_finish``."""
 
-    def run(z, lam, mu, result, data, steps, bending_stiffness, length):
+    def run(z, lam, mu, result, data, steps, bending_stiffness, length, tol):
         H, C = problem.hessian_and_jacobian(z, data, lam, mu)
         return _finish(problem, z, lam, mu, result, data, H, C, steps, jnp.asarray(0),
-                       bending_stiffness, length)
+                       bending_stiffness, length, closure_tolerance(tol))
 
     return jax.jit(run)
 
@@ -253,11 +279,20 @@ def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, optio
     mu = (1.0 / float(tol)) if penalty is None else float(penalty)
     z, lam, mu, result, info = solve_ipopt(problem, data, x0, constraints, float(tol), mu, options=options)
     out = _compiled_ipopt_finish(problem)(z, lam, mu, jnp.asarray(result), data, jnp.asarray(info["iterations"]),
-                                          scene.strip.bending_stiffness, L)
+                                          scene.strip.bending_stiffness, L, jnp.asarray(tol, float))
     control, lam, mu, result, energy, reactions, diag, H, C = out
     diag = dict(diag, solve_time_s=info["solve_time_s"], ipopt_status=jnp.asarray(info["ipopt_status"]),
                 function_evaluations=jnp.asarray(info["evaluations"]), penalty_weight=mu)
+    if constraints == "penalty" and int(result) == 0 and not float(diag["max_constraint_violation"]) <= PENALTY_VIOLATION:
+        # IPOPT converged on the penalised objective, to a state far off the isometry: not the
+        # modelled strip (seen at weight 1e6 with violations of order one).
+        result = jnp.asarray(int(RESULTS.constraints_not_met))
     return control, lam, mu, result, energy, reactions, diag, H, C
+
+
+# The largest isometry violation (dimensionless) that the fixed-penalty IPOPT variant may leave
+# and still call its end point an equilibrium of the strip.
+PENALTY_VIOLATION = 0.1
 
 
 # The set-up of a solve, compiled: run eagerly, its few dozen small array operations (the clamp

@@ -41,6 +41,7 @@ class RESULTS(enum.IntEnum):
     line_search_failed = 5
     continuation_failed = 6
     ipopt_failed = 7
+    end_pose_missed = 8
 
 
 MESSAGES = {
@@ -68,6 +69,12 @@ MESSAGES = {
     RESULTS.continuation_failed: (
         "the continuation step shrank below its minimum without converging: the clamp poses may "
         "be unreachable or pass through a fold; try more control points or a path of poses"
+    ),
+    RESULTS.end_pose_missed: (
+        "the strip's end misses the end clamp when measured independently of the end conditions (a "
+        "finer quadrature of the position, the frame's angle): the curvature is too high for the "
+        "discretisation, or the end frame is turned by pi; use more control points "
+        "(discretisation=jaxstrip.Discretisation(n_control=...)) or reach the pose by a path"
     ),
     RESULTS.ipopt_failed: (
         "IPOPT stopped without reaching the tolerance (stats['ipopt_message'] says why); loosen "

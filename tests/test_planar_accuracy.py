@@ -78,3 +78,27 @@ def test_branch_is_kept_under_refinement(planar_scene):
     assert abs(float(sol.energy) / B - 8.026425669178684) < 1e-8 * 8.03
     s, x, d = sol.sample(101)
     assert np.max(x[:, 2]) <= 1e-9
+
+
+@pytest.mark.parametrize("chord", [0.9, 0.7, 0.5])
+def test_pure_end_shortening_is_the_first_buckling_mode(chord):
+    """Parallel clamps pushed together (symmetric clamped buckling under end shortening): the
+    first mode of the clamped-clamped elastica, in closed form (complete elliptic integrals with
+    parameter m): chord / L = 2 E(m) / K(m) - 1, end force P = 16 K^2 B / L^2, energy
+    32 K (E - (1 - m) K) B / L.  (The start-state fit once chose a full loop here: E = 53.3
+    instead of 12.85 at chord 0.7.)"""
+    from scipy.optimize import brentq
+    from scipy.special import ellipe, ellipk
+
+    m = brentq(lambda m: 2.0 * ellipe(m) / ellipk(m) - 1.0 - chord, 1e-12, 1.0 - 1e-12, xtol=1e-15)
+    K, E = ellipk(m), ellipe(m)
+    scene = planar_end((chord, 0.0), 0.0)
+    sol = js.solve(scene)
+    B = bending_stiffness(scene)
+    assert abs(float(sol.energy) / B / (32.0 * K * (E - (1.0 - m) * K)) - 1.0) <= 1e-6
+    F = np.asarray(sol.reactions.end.force) / B
+    assert abs(abs(F[0]) / (16.0 * K**2) - 1.0) <= 1e-5 and abs(F[2]) <= 1e-5 * 16.0 * K**2
+    _, x, _ = sol.sample(201)
+    assert np.max(np.abs(x[:, 1])) == 0.0
+    # symmetric about the middle: height at s = L/2 is the closed form's sqrt(m) L / K... on one side
+    assert abs(abs(x[100, 2]) / (math.sqrt(m) / K) - 1.0) <= 1e-5

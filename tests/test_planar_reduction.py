@@ -119,3 +119,29 @@ def test_planar_solver_and_general_driver_agree(end_xz, angle, monkeypatch):
                  (fast.reactions.start.moment, general.reactions.start.moment)]:
         assert np.max(np.abs(np.asarray(a) - np.asarray(b))) < 1e-7 * max(1e-300, np.max(np.abs(np.asarray(b))))
     assert bool(fast.stats["stable"]) and bool(general.stats["stable"])
+
+
+def test_end_pose_error_is_independent_of_the_end_conditions():
+    """The independent end check (finer quadrature, angle instead of sine) against closed forms:
+    uniform arcs kappa = c end at (sin c / c, (1 - cos c) / c) with tangent angle c."""
+    from jaxstrip._planar import make_planar_problem
+    from jaxstrip._solution import scene_data
+    from jaxstrip._solve import _end_pose_error, make_any_problem
+
+    problem = make_planar_problem(js.Discretisation(n_control=12), js.Model(formulation="planar"))
+    for c in (1.0, 4.0 * math.pi, 9.0 * math.pi):
+        scene = planar_end((math.sin(c) / c, (1.0 - math.cos(c)) / c), c)
+        data = scene_data(scene)
+        z = jnp.full(problem.n, c)
+        assert float(problem.end_pose_error(z, data)) < 1e-13
+    # An end tangent turned by pi meets the end conditions (sin(pi) = 0) but not the check.
+    scene = planar_end((math.sin(1.0), 1.0 - math.cos(1.0)), 1.0 - math.pi)
+    z = jnp.full(problem.n, 1.0)
+    assert abs(float(problem.constraints(z, scene_data(scene))[2])) < 1e-15
+    assert abs(float(problem.end_pose_error(z, scene_data(scene))) - math.pi) < 1e-12
+    # The same for the full model's frames: a clamp frame turned by pi about the normal.
+    full = make_any_problem(js.Discretisation(), js.Model())
+    data = scene_data(planar_end((0.7, 0.0), 0.0))
+    R = jnp.diag(jnp.array([-1.0, -1.0, 1.0]))
+    assert abs(float(_end_pose_error(full, R, data.p1, data)) - math.pi) < 1e-7
+    assert float(_end_pose_error(full, jnp.eye(3), data.p1, data)) == 0.0
