@@ -61,6 +61,7 @@ MIN_PREBEND = 0.5
 # (rotation matched, position off by the chord) as by a slightly bent arc, and the continuation
 # from the loop ends on a looped equilibrium (E = 53.3 B/L at chord 0.7, against 12.85 for the
 # buckled strip).  Scenes that do need a loop (coincident clamps: the ring) still get one.
+# Planar scenes only (the planar reduction's arc fit and the planar case of the Darboux fit).
 LOOP_PENALTY = 0.1
 
 
@@ -345,13 +346,15 @@ class DarbouxProblem:
         # Prefer the least bent and least twisted state among equally good fits (ties on the
         # grid, e.g. the two arcs of a planar scene), so the choice is deterministic.
         cost = jnp.sum(rot**2, axis=1) + jnp.sum((p - pt) ** 2, axis=1) + 1e-9 * (c**2 + eta**2)
-        cost = cost + loop_penalty(c)
         # A planar scene (end in the start clamp's bending plane, turned only about the width
         # axis) starts from a planar arc, so that it stays planar: a helix may fit better (e.g. a
         # pure end shortening) but leads to a 3D branch.
         w_t = rotation_log(Rt)
         planar = (jnp.abs(pt[1]) + jnp.abs(w_t[0]) + jnp.abs(w_t[2]) < 1e-12) & (jnp.abs(data.kg0) == 0)
         cost = jnp.where(planar & (eta != 0), jnp.inf, cost)
+        # ... and from an arc that does not loop unless the scene needs it (LOOP_PENALTY; planar
+        # scenes only: in 3D the fitted helices are kept as they were, their continuations work).
+        cost = cost + jnp.where(planar, loop_penalty(c), 0.0)
         best = jnp.argmin(cost)
         k = jnp.full(self.n, 1.0) * c[best]
         a = jnp.full(self.n, 1.0) * eta[best]

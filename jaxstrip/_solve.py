@@ -185,10 +185,11 @@ def _diagnostics(problem, z, data, lam, mu, H, C):
 
 def closure_tolerance(ctol):
     """The largest end pose error of an equilibrium: 100 times the constraint tolerance, at least
-    1e-8 (L or rad).  The end conditions themselves are met to ctol; the independent measure
-    differs from them by integration error (1e-12 on default settings) unless the quadrature is
-    too coarse for the curvature or the end frame is turned by pi."""
-    return jnp.maximum(1e-8, 100.0 * jnp.asarray(ctol, float))
+    1e-6 (L or rad).  The end conditions themselves are met to ctol; the independent measure
+    differs from them by integration error (up to 3e-8 in the full model, whose sampling
+    integrates to arbitrary s with its own steps; 1e-15 in the planar reduction) unless the
+    quadrature is too coarse for the curvature or the end frame is turned by pi."""
+    return jnp.maximum(1e-6, 100.0 * jnp.asarray(ctol, float))
 
 
 def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol):
