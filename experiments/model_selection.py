@@ -173,6 +173,19 @@ Wunderlich term where it is needed. "Selection warm" is the whole selection (all
 which is what every later warm-started solve (a path, a sweep, a design loop) costs.
 
 {chr(10).join(t3)}
+
+## Reading the tables
+
+- The planar reduction's own solver against the general driver on the same functional is what the
+  dedicated solver saves; against the full model, what the reduction saves. All three reach the
+  same equilibrium (energy errors against the exact elastica).
+- The Sadowsky limit's ratio is what it saves per solve: its integrand is cheaper, but a solve is
+  dominated by the end conditions' second derivatives, which are the same for both width terms.
+  The agreement of the width estimate with the energy change (two separate solves) is the check
+  of the envelope-theorem estimate that `model_tol` relies on.
+- The selection's own cost is several solves (and one compilation per rung when cold); it pays
+  back over the solves that follow at the chosen discretisation (paths, sweeps, design loops
+  warm-started from the returned Solution).
 """
     (DOCS / "model_selection.md").write_text(text)
     print(f"wrote {DOCS / 'model_selection.md'}")

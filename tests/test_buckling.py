@@ -197,6 +197,7 @@ def full():
     return {r: js.solve(column(r), model=model) for r in (0.5, 0.9, 1.2)}
 
 
+@pytest.mark.slow  # the full model under load control: its own compilation (about a minute on 2 cores)
 def test_full_model_column(full):
     """The full model (3D: twist and every out-of-plane motion free) buckles at the same P_cr, in the
     strip's soft direction (bending about the width axis, out of the strip's plane), to the same
@@ -283,6 +284,7 @@ def test_derivative_in_the_force():
     assert abs(float(slope) / ref["chord"] - 1) < 1e-6
 
 
+@pytest.mark.slow  # an eager vmap compiles the planar solve's batched program (about a minute)
 def test_vmap_over_the_force():
     """One vmapped solve over two loads (the force is an array leaf: no recompilation per value)."""
     ratios = (1.2, 1.5)
