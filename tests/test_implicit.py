@@ -3,6 +3,7 @@ central differences of converged solves, which know nothing of the implicit rule
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -160,8 +161,7 @@ def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     assert bool(diag["singular"]) and not bool(diag["stable"])
     stage = Stage(z, sol.multipliers, sol.penalty, jnp.asarray(0), jnp.asarray(1), H0, (H0, jnp.ones(H0.shape[0])), C)
     ddata = jax.tree_util.tree_map(jnp.zeros_like, data)
-    ddata = type(data)(*[getattr(ddata, f) for f in ("wbar", "kg0", "p0", "t0", "e0")],
-                       jnp.array([0.01, 0.0, 0.0]), ddata.t1, ddata.e1)
+    ddata = dataclasses.replace(ddata, p1=jnp.array([0.01, 0.0, 0.0]))
     tangent = jax.jit(kkt_tangent, static_argnums=0)
     dz, dlam = tangent(problem, stage, data, ddata)
     assert np.all(np.isnan(np.asarray(dz))) and np.all(np.isnan(np.asarray(dlam)))
