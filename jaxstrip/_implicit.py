@@ -49,12 +49,15 @@ def constrained_spectrum(H, C):
     The restricted Hessian decides stability (all eigenvalues > 0: a strict local minimum on the
     constraint manifold) and, with C of full rank, whether the KKT matrix is invertible.  The
     penalty part mu C^T C of H vanishes on null(C), so H may be the augmented Hessian."""
+    Z, c_cond = constrained_basis(C)
+    return jnp.linalg.eigvalsh(Z.T @ H @ Z), c_cond
+
+
+def constrained_basis(C):
+    """An orthonormal basis Z (columns) of null(C), and the condition number of C."""
     m = C.shape[0]
     _, sv, Vt = jnp.linalg.svd(C, full_matrices=True)
-    Z = Vt[m:].T
-    eig = jnp.linalg.eigvalsh(Z.T @ H @ Z)
-    c_cond = sv[0] / jnp.maximum(sv[-1], 1e-300)
-    return eig, c_cond
+    return Vt[m:].T, sv[0] / jnp.maximum(sv[-1], 1e-300)
 
 
 def is_singular(eig, c_cond):

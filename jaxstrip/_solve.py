@@ -19,7 +19,7 @@ from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
 from ._ipopt import IPOPT_CONSTRAINTS
-from ._implicit import constrained_spectrum, equilibrium, is_singular
+from ._implicit import constrained_basis, equilibrium, is_singular
 from ._solver import RESULTS, SolverOptions, default_tolerances
 
 __all__ = ["solve"]
@@ -89,13 +89,13 @@ def _hessian_diagnostics(H, C, M=None):
     absmin = jnp.min(jnp.abs(eig))
     # Second variation on the constraint manifold: stability, and whether the equilibrium is a
     # regular point of the scene -> equilibrium map (so that implicit derivatives exist).
-    red, c_cond = constrained_spectrum(H, C)
+    # (One basis of null(C) for both restricted spectra.)
+    Z, c_cond = constrained_basis(C)
+    A = Z.T @ H @ Z
+    red = jnp.linalg.eigvalsh(A)
     singular = is_singular(red, c_cond)  # then stability is not decided by the second variation
     lam = red[0]
     if M is not None:
-        k = C.shape[0]
-        Z = jnp.linalg.svd(C, full_matrices=True)[2][k:].T
-        A = Z.T @ H @ Z
         Lm = jnp.linalg.cholesky(Z.T @ jnp.asarray(M) @ Z)
         X = jax.scipy.linalg.solve_triangular(Lm, jax.scipy.linalg.solve_triangular(Lm, 0.5 * (A + A.T), lower=True).T,
                                               lower=True)
