@@ -28,7 +28,8 @@ formulation, continued by Newton and L-BFGS, IPOPT's initial point; ``throw=Fals
   ipopt-local-exact    IPOPT on the paper's local formulation, isometry as equality constraints
   ipopt-local-penalty  the paper's: local formulation, isometry as one penalty weight 1e6, tol 1e-6
 
-IPOPT runs with max_iter 500 (failures would otherwise cost up to 3000 iterations each).
+IPOPT runs with max_iter 500 and max_wall_time 60 s (failures would otherwise cost up to 3000
+iterations, minutes, each).
 
 Classification of a cell (explicit, also in docs/stability_map.md).  The reference equilibrium is
 the newton-full solve of the cell; where it fails, a ``stationary=True`` Newton solve from the same
@@ -71,7 +72,10 @@ from jaxstrip import examples
 L = 1.0
 WIDTH = 0.1
 LOCAL = js.Model(formulation="local")
-IPOPT_OPTIONS = {"max_iter": 500}
+# IPOPT stops after 500 iterations or 60 s of wall time, whichever comes first: a failing IPOPT
+# solve backtracks through dozens of evaluation errors per iteration (the objective is +inf past
+# the edge of regression) and would otherwise cost minutes per cell.
+IPOPT_OPTIONS = {"max_iter": 500, "max_wall_time": 60.0}
 METHODS = {
     "newton": dict(),
     "newton-full": dict(model=js.Model()),
@@ -225,10 +229,21 @@ def warm_up(methods, log, stationary_first=False):
     return compile_s
 
 
-def solve_grid(methods, quick, log, checkpoint=None, axes=AXES):
+def solve_grid(methods, quick, log, checkpoint=None, axes=AXES, resume=None):
+    """Solve every cell of the panels ``axes``; cells found in ``resume`` (a dict of cells from
+    earlier JSONs of the same grid, with every method of this run) are kept, not solved again."""
     shortenings, angles = grid(quick)
     cells = {}
-    compile_s = warm_up(methods, log)
+    # Warm up (compile) only the methods that some cell still to be solved runs.
+    needed = set()
+    for axis in axes:
+        for i, s in enumerate(shortenings):
+            for j, a in enumerate(angles):
+                key = f"{axis}|{s:.3f}|{a:.4f}"
+                if resume and key in resume and all(m in resume[key]["methods"] for m in methods):
+                    continue
+                needed |= {m for m in methods if quick or m not in SUBGRID or SUBGRID[m](i, j)}
+    compile_s = warm_up([m for m in methods if m in needed], log)
     for axis in axes:
         for i, s in enumerate(shortenings):
             for j, a in enumerate(angles):
@@ -236,6 +251,10 @@ def solve_grid(methods, quick, log, checkpoint=None, axes=AXES):
                     continue  # a part that runs only subgrid methods (merged with the others later)
                 sc = scene(axis, float(s), float(a))
                 key = f"{axis}|{s:.3f}|{a:.4f}"
+                if resume and key in resume and all(m in resume[key]["methods"] for m in methods):
+                    cells[key] = resume[key]
+                    log(f"{axis:9s} s={s:.2f} a={a / math.pi:.3f}pi kept from --resume")
+                    continue
                 row = {}
                 full = run(sc, METHODS["newton-full"])
                 ref = reference(sc, full)
@@ -652,6 +671,8 @@ def main(argv=None):
     ap.add_argument("--replot", metavar="JSON", nargs="+",
                     help="redo the figures and the page from saved JSONs (merged: parts run in parallel)")
     ap.add_argument("--axes", default=",".join(AXES), help="panels of the grid to solve (parts run in parallel)")
+    ap.add_argument("--resume", metavar="JSON", nargs="+",
+                    help="keep the cells of these JSONs (of an interrupted part) and solve the rest")
     ap.add_argument("--part", choices=("all", "grid", "hard"), default="all",
                     help="grid or hard cases only, written to --json (then --replot the parts)")
     args = ap.parse_args(argv)
@@ -676,7 +697,11 @@ def main(argv=None):
                 with open(args.json, "w") as f:
                     json.dump(_jsonable(dict(d, hard=[], total_s=time.perf_counter() - t0, methods=methods)), f)
 
-            data = solve_grid(methods, args.quick, log, checkpoint, args.axes.split(","))
+            resume = {}
+            for p in args.resume or []:
+                with open(p) as f:
+                    resume.update(json.load(f)["cells"])
+            data = solve_grid(methods, args.quick, log, checkpoint, args.axes.split(","), resume)
         else:
             data = dict(shortenings=[], angles=[], cells={}, compile_s={})
         with open(args.json, "w") as f:  # checkpoint: --replot can redo the output from it

@@ -74,6 +74,13 @@ def _regularity_variable(data, d0, d0p):
     return data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
 
 
+# Generators hat(e_p) of se(3) as 4 x 4 matrices, twists ordered (omega, v).
+_SE3_GENERATORS = np.zeros((6, 4, 4))
+for _i, (_r, _c) in enumerate(((2, 1), (0, 2), (1, 0))):
+    _SE3_GENERATORS[_i, _r, _c], _SE3_GENERATORS[_i, _c, _r] = 1.0, -1.0
+    _SE3_GENERATORS[3 + _i, _i, 3] = 1.0
+
+
 def _vee_skew(R):
     return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
 
@@ -106,6 +113,9 @@ class DarbouxProblem:
     groups: np.ndarray
     step_basis: np.ndarray  # (N, 3, n): basis values at the Magnus nodes of every step
     check_basis: np.ndarray  # (2, M, n): values and derivatives on the regularity check grid
+    step_local: np.ndarray  # (N, 3, p + 1): the non-zero entries of step_basis
+    step_cols: np.ndarray  # (N, p + 1): their columns (the step's knot span's control values)
+    free_full: np.ndarray  # (n_free,): index of each free unknown in the full controls (kappa_n, d0)
     # Load control of the end clamp (``Scene(end_force=...)``): five end conditions (orientation,
     # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
     loaded: bool = False
@@ -287,10 +297,116 @@ class DarbouxProblem:
         This is not the full Hessian of ``objective``: that one carries the curvature of the
         constraints weighted by lam + mu c, and far from the constraint manifold (c = 1e-2 at
         mu = 1e4) that term swamps the physics and makes the matrix indefinite.  With this matrix
-        the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*."""
-        H = jax.hessian(self.lagrangian)(z, data, lam)
-        C = jax.jacrev(self.constraints)(z, data)  # 6 rows: reverse mode
+        the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*.
+
+        The end conditions' part comes from ``end_derivatives`` (the second variation of the
+        product of step transforms, assembled from per-step blocks; 10x cheaper than autodiff
+        of the integrator); the energy's from autodiff of its local density."""
+        _, C, Hc = self.end_derivatives(z, data, lam)
+        H = jax.hessian(self.energy)(z, data) + Hc
         return H + mu * (C.T @ C), C
+
+    def autodiff_hessian_and_jacobian(self, z, data, lam, mu):
+        """``hessian_and_jacobian`` by plain autodiff through the integrator (the reference the
+        structured one is tested against)."""
+        H = jax.hessian(self.lagrangian)(z, data, lam)
+        C = jax.jacrev(self.constraints)(z, data)
+        return H + mu * (C.T @ C), C
+
+    # ------------------------------------------------------------------ structured derivatives
+    def _end_conditions(self, G, data):
+        """The end conditions and the load potential as functions of the end pose G (4 x 4, in
+        the start clamp's axes): both are affine in G's entries."""
+        F0 = frame_matrix(data.t0, data.e0)
+        F1, x1 = F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3]
+        Fc = frame_matrix(data.t1, data.e1)
+        axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
+        c = jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+        load = -jnp.dot(data.f1, x1) if self.loaded else jnp.zeros((), G.dtype)
+        return c, load
+
+    def _step_matrix(self, r, kg0):
+        """One step's transform exp(Omega) as a 4 x 4 matrix, from kappa_n (r[:3]) and d0 (r[3:])
+        at its three Magnus nodes."""
+        kn, d0 = r[:3], r[3:]
+        xi = jnp.stack([-d0 * kn, -kn, jnp.broadcast_to(kg0, kn.shape), jnp.ones_like(kn),
+                        jnp.zeros_like(kn), jnp.zeros_like(kn)], axis=-1)
+        R, p = se3_exp(magnus6(xi[0], xi[1], xi[2], 1.0 / self.n_steps))
+        top = jnp.concatenate([R, p[:, None]], axis=1)
+        return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]], dtype=R.dtype)])
+
+    def end_derivatives(self, z, data, lam):
+        r"""The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
+        lam . c + load potential (n_free, n_free), without differentiating through the product
+        of the N step transforms.
+
+        The end pose is G = T_1 ... T_N, each T_j = exp(Omega_j) depending only on the 2 (p + 1)
+        control values y_j of its knot span.  With the body velocities u_j = vee(T_j^{-1} dT_j)
+        (6 x 2(p+1)) carried to the end frame, eta_j = Ad(S_{j+1}^{-1}) u_j (S_j = T_j ... T_N),
+        the first variation is G^{-1} dG = hat(sum_j eta_j dy_j), and for psi(G) = <W, G>
+        (lam . c and the load potential are affine in G, W = dpsi/dG)
+
+            d^2 psi = sum_j d^2_{y_j} <W_j, T_j>  +  2 sum_{j<k} <G^T W, hat(eta_j dy_j) hat(eta_k dy_k)>,
+
+        W_j = (T_1..T_{j-1})^T W S_{j+1}^T.  The first sum is one small autodiff Hessian per step;
+        the second is sum_k K_k^T Q eta_k (+ transpose) with the prefix sums K_k = sum_{j<k} eta_j
+        (scattered into the unknowns) and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6): O(N n) work
+        instead of n passes of forward mode over the whole integrator."""
+        k, a = self.expand(z)
+        n, q = self.n, self.disc.degree + 1
+        cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
+        BL = jnp.asarray(self.step_local)  # (N, 3, q)
+        ycols = jnp.concatenate([cols, cols + n], axis=1)  # y_j in the full controls (2n)
+        # Each step depends on y_j only through kappa_n and d0 at its three nodes, r_j = D_j y_j
+        # (D_j = diag(BL_j, BL_j)): per-step derivatives in r (6 directions, not 2 (p + 1)).
+        r = jnp.concatenate([jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols])], axis=1)
+        zero = jnp.zeros_like(BL)
+        D = jnp.concatenate([jnp.concatenate([BL, zero], axis=2), jnp.concatenate([zero, BL], axis=2)], axis=1)
+        T = jax.vmap(self._step_matrix, in_axes=(0, None))(r, data.kg0)
+        dT = jnp.einsum("nabr,nry->naby", jax.vmap(jax.jacfwd(self._step_matrix), in_axes=(0, None))(r, data.kg0), D)
+        P = jax.lax.associative_scan(jnp.matmul, T)  # T_1 .. T_j
+        S = jax.lax.associative_scan(lambda x, y: y @ x, T, reverse=True)  # T_j .. T_N
+        G = P[-1]
+        eye = jnp.eye(4, dtype=T.dtype)[None]
+        before = jnp.concatenate([eye, P[:-1]])  # T_1 .. T_{j-1}
+        after = jnp.concatenate([S[1:], eye])  # T_{j+1} .. T_N
+
+        def psi(G, lam):
+            c, load = self._end_conditions(G, data)
+            return jnp.dot(lam, c) + load
+
+        c = self._end_conditions(G, data)[0]
+        W = jax.grad(psi)(G, lam)
+        # Body velocities of each step, carried to the end frame.
+        Rt = jnp.swapaxes(T[:, :3, :3], 1, 2)
+        Ub = jnp.einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
+        u = jnp.concatenate([jnp.stack([Ub[:, 2, 1], Ub[:, 0, 2], Ub[:, 1, 0]], axis=1), Ub[:, :, 3]], axis=1)
+        Ra, pa = after[:, :3, :3], after[:, :3, 3]
+        w_, v_ = u[:, :3], u[:, 3:]  # (N, 3, 2q)
+        eta = jnp.concatenate([jnp.einsum("nji,njm->nim", Ra, w_),
+                               jnp.einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
+        # Scattered into the 2n full controls: J_j (N, 6, 2n); the Jacobian of G in end axes.
+        Jsc = jnp.zeros((self.n_steps, 6, 2 * n), T.dtype).at[
+            jnp.arange(self.n_steps)[:, None, None], jnp.arange(6)[None, :, None], ycols[:, None, :]].add(eta)
+        J = jnp.sum(Jsc, axis=0)
+        gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
+        A = jax.vmap(lambda E: self._end_conditions(G @ E, data)[0] - self._end_conditions(jnp.zeros_like(G), data)[0])(gens)
+        free = jnp.asarray(self.free_full)
+        C = (A.T @ J)[:, free]
+        # Per-step second derivatives, at the transported weights W_j.
+        Wj = jnp.einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
+        hr = jax.vmap(jax.hessian(lambda rr, Wm: jnp.sum(Wm * self._step_matrix(rr, data.kg0))))(r, Wj)
+        hj = jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
+        Hf = jnp.zeros((2 * n, 2 * n), T.dtype).at[ycols[:, :, None], ycols[:, None, :]].add(hj)
+        # Cross terms j < k.
+        Wt = G.T @ W
+        Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
+        K = jnp.cumsum(Jsc, axis=0) - Jsc
+        M = jnp.einsum("npc,pq,nqm->ncm", K, Q, eta)  # (N, 2n, 2q)
+        X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
+            jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
+        Hf = Hf + X + X.T
+        return c, C, Hf[free][:, free]
 
     def hessian(self, z, data, lam, mu):
         return self.hessian_and_jacobian(z, data, lam, mu)[0]
@@ -394,7 +510,13 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     n_free = n + len(interior_d0)
     grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
-    return DarbouxProblem(check_basis=check_basis, 
+    span = np.repeat(np.arange(basis.n_elem), substeps)
+    step_cols = span[:, None] + np.arange(p + 1)[None, :]
+    step_local = np.take_along_axis(step_basis, np.broadcast_to(step_cols[:, None, :], (n_steps, 3, p + 1)), axis=2)
+    assert np.allclose(np.abs(step_basis).sum(axis=2), np.abs(step_local).sum(axis=2))
+    free_full = np.concatenate([np.arange(n), n + interior_d0])
+    return DarbouxProblem(check_basis=check_basis, step_local=step_local, step_cols=step_cols, free_full=free_full,
+        
         disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=5 if loaded else 6,
         groups=np.arange(n_free), step_basis=step_basis, loaded=bool(loaded),
     )

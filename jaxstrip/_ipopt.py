@@ -150,10 +150,16 @@ def _compiled_nlp(problem, constraints: str):
     def lagrangian(z, data, mu, lam, sigma):
         return sigma * f(z, data, mu) + jnp.dot(lam, g(z, data))
 
-    return dict(
-        f=jax.jit(f), grad=jax.jit(jax.grad(f)), g=jax.jit(g), jac=jax.jit(jax.jacfwd(g)),
-        hess=jax.jit(jax.hessian(lagrangian)),
-    )
+    if isinstance(problem, DarbouxProblem):
+        # The Newton solver's structured second variation of the end conditions (per-step blocks
+        # and prefix sums) instead of autodiff through the integrator: the same matrix, 3x cheaper.
+        def hess(z, data, mu, lam, sigma):
+            return sigma * jax.hessian(problem.energy)(z, data) + problem.end_derivatives(z, data, lam)[2]
+
+        jac = jax.jacrev(g)  # six rows: reverse mode
+    else:
+        hess, jac = jax.hessian(lagrangian), jax.jacfwd(g)
+    return dict(f=jax.jit(f), grad=jax.jit(jax.grad(f)), g=jax.jit(g), jac=jax.jit(jac), hess=jax.jit(hess))
 
 
 class _NLP:
@@ -259,7 +265,7 @@ IPOPT_STATUS = {
     0: "Solve_Succeeded", 1: "Solved_To_Acceptable_Level", 2: "Infeasible_Problem_Detected",
     3: "Search_Direction_Becomes_Too_Small", 4: "Diverging_Iterates", 5: "User_Requested_Stop",
     6: "Feasible_Point_Found", -1: "Maximum_Iterations_Exceeded", -2: "Restoration_Failed",
-    -3: "Error_In_Step_Computation", -4: "Maximum_CpuTime_Exceeded", -10: "Not_Enough_Degrees_Of_Freedom",
+    -3: "Error_In_Step_Computation", -4: "Maximum_CpuTime_Exceeded", -5: "Maximum_WallTime_Exceeded", -10: "Not_Enough_Degrees_Of_Freedom",
     -11: "Invalid_Problem_Definition", -12: "Invalid_Option", -13: "Invalid_Number_Detected",
     -100: "Unrecoverable_Exception", -101: "NonIpopt_Exception_Thrown", -102: "Insufficient_Memory",
     -199: "Internal_Error",

@@ -197,6 +197,33 @@ def test_darboux_derivatives_match_finite_differences():
         assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))
 
 
+@pytest.mark.parametrize("clamp_ruling,loaded", [("free", False), ("fixed", False), ("free", True)])
+def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
+    """The solver's Hessian of the Lagrangian (end conditions assembled from per-step blocks and
+    prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the whole
+    integrator to round-off, with the end Jacobian and conditions; on a curved band (kg0 != 0),
+    with fixed clamp rulings, and under load control (the load potential's curvature)."""
+    import dataclasses
+
+    import jax
+
+    scene = examples.curved()
+    if loaded:
+        scene = dataclasses.replace(scene, end_force=np.array([0.4, -0.3, 0.2]))
+    data = scene_data(scene)
+    P = make_darboux_problem(js.Discretisation(12), js.Model(clamp_ruling=clamp_ruling), loaded=loaded)
+    rng = np.random.default_rng(5)
+    z = jnp.asarray(np.concatenate([0.6 + 0.3 * rng.standard_normal(P.n), 0.1 * rng.standard_normal(P.n_free - P.n)]))
+    lam = jnp.asarray(rng.standard_normal(P.n_constraints))
+    H, C = jax.jit(P.hessian_and_jacobian)(z, data, lam, 2.0)
+    Ha, Ca = jax.jit(P.autodiff_hessian_and_jacobian)(z, data, lam, 2.0)
+    assert np.all(np.isfinite(np.asarray(Ha)))
+    assert np.max(np.abs(H - Ha)) < 1e-12 * np.max(np.abs(Ha))
+    assert np.max(np.abs(C - Ca)) < 1e-13
+    c = P.end_derivatives(z, data, lam)[0]
+    assert np.max(np.abs(c - P.constraints(z, data))) < 1e-14
+
+
 def test_fixed_clamp_rulings():
     """clamp_ruling="fixed" (d0 = 0 at the clamps): the planar example is unchanged (planar
     states have d0 = 0), and on a helix, pinning the rulings can only stiffen the strip: its
