@@ -10,6 +10,10 @@ For the planar and the spatial example: COUNT widths (b/L from 0.02 to 0.2), sol
   loop (cont.) the same loop, each solve started from the previous width's equilibrium (init=)
 
 in the same run. Prints solves per second and the ratio; docs/benchmark.md keeps the table.
+
+The planar example's sweep runs the planar reduction's own solver vmapped (as js.solve does for
+one planar scene); the spatial example's the full model.  Timings are medians of --repeat runs
+for the planar example (a sweep takes well under a second) and of one run for the spatial one.
 """
 
 from __future__ import annotations
@@ -34,29 +38,51 @@ def with_width(scene, w):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--count", type=int, default=256)
+    ap.add_argument("--repeat", type=int, default=5, help="runs of the planar example (median)")
+    ap.add_argument("--examples", default="planar,spatial")
     args = ap.parse_args(argv)
     rows = []
-    for name in ("planar", "spatial"):
+    for name in args.examples.split(","):
         scene = examples.EXAMPLES[name]()
         L = float(scene.strip.length)
         widths = np.geomspace(0.02, 0.2, args.count) * L
+        repeat = args.repeat if name == "planar" else 1
+        t = time.perf_counter()
         js.sweep(scene, width=widths * 1.001).energy.block_until_ready()  # compile
+        print(f"{name}: first sweep (compile and run) {time.perf_counter() - t:.1f} s", flush=True)
         js.solve(scene)
-        t = time.perf_counter()
-        sol = js.sweep(scene, width=widths)
-        jax.block_until_ready(sol.energy)
-        t_sweep = time.perf_counter() - t
+        js.solve(scene, init=js.solve(with_width(scene, widths[0])))
+
+        def timed(f):
+            times, out = [], None
+            for _ in range(repeat):
+                t = time.perf_counter()
+                out = f()
+                times.append(time.perf_counter() - t)
+            return float(np.median(times)), out
+
+        def run_sweep():
+            sol = js.sweep(scene, width=widths)
+            jax.block_until_ready(sol.energy)
+            return sol
+
+        def run_continued():
+            prev, cont = None, []
+            for w in widths:
+                prev = js.solve(with_width(scene, w), init=prev, throw=False)
+                cont.append(prev)
+            return cont
+
+        t_sweep, sol = timed(run_sweep)
         ok = np.asarray(sol.converged)
-        t = time.perf_counter()
-        loop = [js.solve(with_width(scene, w), throw=False) for w in widths]
-        t_loop = time.perf_counter() - t
-        t = time.perf_counter()
-        prev, cont = None, []
-        for w in widths:
-            prev = js.solve(with_width(scene, w), init=prev, throw=False)
-            cont.append(prev)
-        t_cont = time.perf_counter() - t
+        t_loop, loop = timed(lambda: [js.solve(with_width(scene, w), throw=False) for w in widths])
+        t_cont, cont = timed(run_continued)
         dE = max(abs(float(sol.energy[i]) / float(loop[i].energy) - 1) for i in range(len(widths)) if ok[i] and loop[i].converged)
+        drivers = sorted(set(np.atleast_1d(sol.stats["driver"]).tolist()))
+        print(f"{name}: sweep formulation {sol.stats['formulation']}, drivers {drivers}; loop formulation "
+              f"{loop[0].stats['formulation']}; sweep iterations max {int(np.max(sol.stats['iterations']))}, "
+              f"loop {max(int(s.stats['iterations']) for s in loop)}, continued {max(int(s.stats['iterations']) for s in cont)}",
+              flush=True)
         rows.append(f"| {name} | {args.count} | {int(ok.sum())} | {t_sweep:.2f} | {args.count / t_sweep:.1f} | "
                     f"{t_loop:.2f} | {args.count / t_loop:.1f} | {t_cont:.2f} | {args.count / t_cont:.1f} | "
                     f"{t_loop / t_sweep:.2f} | {t_cont / t_sweep:.2f} | {dE:.1e} |")

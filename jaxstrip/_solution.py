@@ -51,7 +51,8 @@ class _Meta:
 
     def __init__(self, problem: Problem, method: str, constraints: str, driver: str = "general"):
         # driver: "general" (_solver.run_solver) or "planar" (_planar.planar_equilibrium, the
-        # planar reduction's own solver); not part of the identity (same equilibria).
+        # planar reduction's own solver); not part of the identity (same equilibria).  A batched
+        # Solution from ``sweep`` may hold a tuple, one driver per member.
         self.problem, self.method, self.constraints, self.driver = problem, method, constraints, driver
 
     def __hash__(self):
@@ -114,7 +115,8 @@ class Solution:
     def stats(self) -> dict:
         out = {k: v for k, v in self.diagnostics.items()}
         out.update(method=self.meta.method, constraints=self.meta.constraints,
-                   formulation=self.meta.problem.formulation, driver=self.meta.driver,
+                   formulation=self.meta.problem.formulation,
+                   driver=list(self.meta.driver) if isinstance(self.meta.driver, tuple) else self.meta.driver,
                    width_term=self.meta.problem.model.width_term,
                    clamp_ruling=self.meta.problem.model.clamp_ruling,
                    load_control=bool(getattr(self.meta.problem, "loaded", False)),
@@ -138,7 +140,11 @@ class Solution:
         n = len(self)
         if not isinstance(i, (int, np.integer)) or not -n <= i < n:
             raise IndexError(f"member index {i!r} out of range for a batch of {n}")
-        return jax.tree_util.tree_map(lambda x: x[i], self)
+        member = jax.tree_util.tree_map(lambda x: x[i], self)
+        if isinstance(self.meta.driver, tuple):  # one driver per member (sweep)
+            m = self.meta
+            member = dataclasses.replace(member, meta=_Meta(m.problem, m.method, m.constraints, m.driver[i]))
+        return member
 
     # ------------------------------------------------------------------ sampling
     def sample(self, n: int = 101, *, allow_unconverged: bool = False):

@@ -162,6 +162,36 @@ def _shifted_cholesky_solve(H, g):
     return p, delta > 0, ok
 
 
+def _lowest_eigenvector(H):
+    """Eigenvector of the smallest eigenvalue of the symmetric H (LAPACK's, unnormalised sign)."""
+    return jnp.linalg.eigh(H)[1][:, 0]
+
+
+@jax.custom_batching.custom_vmap
+def saddle_direction(at_saddle, H):
+    """The eigenvector of H's most negative eigenvalue where ``at_saddle``, zeros elsewhere.
+
+    The eigendecomposition is the most expensive thing in a Newton iteration after the Hessian,
+    and is needed only at saddles.  Alone, ``lax.cond`` skips it; under ``vmap`` a cond with a
+    batched predicate runs both branches for every member, every iteration.  The batching rule
+    below decides once per batch instead: it decomposes (every member's H, as the unbatched
+    function would) only when some member is at a saddle, so each member's result is what it is
+    alone."""
+    return jax.lax.cond(at_saddle, _lowest_eigenvector, lambda H: jnp.zeros(H.shape[-1], H.dtype), H)
+
+
+@saddle_direction.def_vmap
+def _saddle_direction_vmap(axis_size, in_batched, at_saddle, H):
+    pred_batched, H_batched = in_batched
+    if not pred_batched:
+        at_saddle = jnp.broadcast_to(at_saddle, (axis_size,))
+    if not H_batched:
+        H = jnp.broadcast_to(H, (axis_size,) + H.shape)
+    v = jax.lax.cond(jnp.any(at_saddle), jax.vmap(_lowest_eigenvector),
+                     lambda H: jnp.zeros(H.shape[:-1], H.dtype), H)
+    return jnp.where(at_saddle[:, None], v, jnp.zeros_like(v)), True
+
+
 def newton_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
     """Globalised Newton on the augmented Lagrangian for fixed multipliers."""
     phi = lambda z: problem.objective(z, data, lam, mu)
@@ -189,8 +219,8 @@ def newton_minimise(problem: Problem, z, data, lam, mu, gtol, max_steps):
         at_saddle = shifted & (gnorm < 1e-6)
 
         def curvature_step(_):
-            w, V = jnp.linalg.eigh(H)
-            v = V[:, 0] * 0.05 / jnp.maximum(jnp.linalg.norm(V[:, 0]), 1e-300)
+            v = saddle_direction(at_saddle, H)  # (under vmap: decomposed only if a member is at a saddle)
+            v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
             fp, fm = safe_phi(z + v), safe_phi(z - v)
             return jnp.where(fm < fp, -v, v)
 
@@ -328,8 +358,8 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
 
         def curvature_step(_):
-            w, V = jnp.linalg.eigh(H)
-            v = V[:, 0] * 0.05 / jnp.maximum(jnp.linalg.norm(V[:, 0]), 1e-300)
+            v = saddle_direction(at_saddle, H)  # (under vmap: decomposed only if a member is at a saddle)
+            v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
             fp, fm = phi(z + v, lam), phi(z - v, lam)
             return jnp.where(fm < fp, -v, v)
 

@@ -4,6 +4,14 @@ across devices.
 Every member is solved by the same compiled program; a member that fails keeps its own result
 code and reason and does not affect the others (the batched while loops run until every member
 has stopped, each member's state frozen once it has).
+
+Planar sweeps (every member a planar scene, the default model and method: what ``js.solve`` would
+solve with the planar reduction) run the planar reduction's own solver
+(``_planar.planar_equilibrium``) vmapped, as ``js.solve`` does for one concrete planar scene; the
+members it does not accept (not converged, or converged to an equilibrium that is not stable) are
+solved again on the host by ``js.solve`` itself, which falls back to the general driver exactly as
+for a single scene.  So every member of a sweep is the Solution a loop of ``js.solve`` calls would
+give, and ``stats["driver"]`` says per member which driver produced it.
 """
 
 from __future__ import annotations
@@ -14,9 +22,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._planar import is_planar
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
-from ._solution import Solution
-from ._solve import solve
+from ._solution import Solution, _Meta
+from ._solve import _compiled_planar, make_any_problem, solve
+from ._solver import SolverOptions
 
 __all__ = ["sweep", "SWEEP_FIELDS"]
 
@@ -71,6 +81,49 @@ def _vmapped(in_axes, method, constraints, model, disc):
     return fn
 
 
+@functools.lru_cache(maxsize=None)
+def _vmapped_planar(in_axes, disc):
+    """The planar reduction's own solve from the start state (``_solve._compiled_planar``, the
+    program ``js.solve`` runs for one concrete planar scene), jitted and vmapped over the swept
+    fields; cached like ``_vmapped``.  Returns the batched ``_finish`` outputs and ``accept``."""
+    problem = make_any_problem(disc, Model(formulation="planar"))
+    opts = SolverOptions()
+    one = _compiled_planar(problem, opts, True)
+
+    def member(scene, tol):
+        # (The scene is returned so that vmap gives every leaf the batch axis, as js.solve under
+        # vmap does: ``solution[i]`` indexes them all.)
+        return scene, one(scene, tol, None, None, None, opts.first_step)
+
+    fn = jax.jit(jax.vmap(member, in_axes=(in_axes, None)))
+    _BUILT.append(fn)
+    return problem, fn
+
+
+def _planar_sweep(members, batched, in_axes, disc, tol):
+    """Sweep of planar members (see the module docstring): the batched planar solver, then
+    ``js.solve`` on the host for the members it does not accept."""
+    problem, fn = _vmapped_planar(in_axes, disc)
+    scenes, (control, lam, mu, result, energy, reactions, diag, H, C, accept) = fn(batched, jnp.asarray(tol, float))
+    out = [scenes, control, lam, mu, result, energy, reactions, diag, H, C]
+    refused = np.flatnonzero(~np.asarray(accept))
+    drivers = ["planar"] * len(members)
+    if len(refused):
+        # What js.solve does with a scene the planar solver refuses: the general driver on the
+        # same planar reduction (same unknowns and shapes as the batch), or a failure with its
+        # reason.  Their rows replace the refused ones.
+        again = [solve(members[i], tol=tol, throw=False) for i in refused]
+        for i, sol in zip(refused, again):
+            drivers[i] = sol.meta.driver
+        keys = diag.keys()
+        rows = [(s.control, s.multipliers, s.penalty, s.result, s.energy, s.reactions,
+                 {k: s.diagnostics[k] for k in keys}, s.hessian, s.constraint_jacobian) for s in again]
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *rows)
+        idx = jnp.asarray(refused)
+        out[1:] = jax.tree_util.tree_map(lambda b, r: b.at[idx].set(r.astype(b.dtype)), out[1:], list(stacked))
+    return Solution(*out[:8], _Meta(problem, "newton", "augmented_lagrangian", driver=tuple(drivers)), *out[8:])
+
+
 # Every compiled sweep built so far (the compilation-count test reads their cache sizes).
 _BUILT: list = []
 
@@ -121,8 +174,15 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     m = next(iter(sizes.values()))
     if m == 0:
         raise InvalidSceneError("sweep got an empty batch")
-    _validate_members(scene, arrays, m)
+    members = _validate_members(scene, arrays, m)
     batched, in_axes = _batched_scene(scene, {k: jnp.asarray(a) for k, a in arrays.items()})
+    # The model js.solve would choose for each member: the planar reduction for planar scenes with
+    # the default model and method (decided on the host, as js.solve does).
+    # (Width and material do not change planarity (is_planar does not read them): then the base
+    # scene decides, without testing every member.)
+    keeps_plane = set(arrays) <= {"width", "thickness", "youngs_modulus", "poisson_ratio"}
+    planar = (model is None and method == "newton" and constraints == "augmented_lagrangian"
+              and (is_planar(scene) if keeps_plane else all(is_planar(s) for s in members)))
     model = model or Model()
     disc = discretisation or Discretisation()
     devs = list(devices) if devices is not None else jax.local_devices()
@@ -134,15 +194,19 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         batched = jax.tree_util.tree_map(
             lambda x, ax: jax.device_put(x, shard) if ax == 0 else x, batched, in_axes,
             is_leaf=lambda x: x is None)
+    if planar:
+        return _planar_sweep(members, batched, in_axes, disc, tol)
     fn = _vmapped(in_axes, method, constraints, model, disc)
     return fn(batched, jnp.asarray(tol, float))
 
 
-def _validate_members(scene: Scene, arrays: dict, m: int):
-    """Build (and so validate) every member's Scene on the host; the first bad member raises."""
+def _validate_members(scene: Scene, arrays: dict, m: int) -> list[Scene]:
+    """Build (and so validate) every member's Scene on the host; the first bad member raises.
+    Returns the members."""
     from ._scene import Clamp, Strip
     import dataclasses
 
+    members = []
     for i in range(m):
         sv = {f.name: arrays.get(f.name, [getattr(scene.strip, f.name)] * m)[i] for f in dataclasses.fields(scene.strip)}
         try:
@@ -152,6 +216,7 @@ def _validate_members(scene: Scene, arrays: dict, m: int):
                 c = getattr(scene, owner)
                 cv = {f.name: arrays.get(f"{owner}_{f.name}", [getattr(c, f.name)] * m)[i] for f in dataclasses.fields(c)}
                 clamps.append(Clamp(**{k: np.asarray(v, float) for k, v in cv.items()}))
-            Scene(strip, *clamps)
+            members.append(Scene(strip, *clamps))
         except InvalidSceneError as e:
             raise InvalidSceneError(f"sweep member {i}: {e}") from None
+    return members

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 
 import jaxstrip as js
 from jaxstrip import _sweep, examples
+from jaxstrip.reference import clamped_elastica
 
 
 def _with_width(scene, w):
@@ -42,6 +44,112 @@ def test_sweep_equals_a_loop_of_solves_and_does_not_recompile():
     again = js.sweep(scene, width=widths + 0.01)
     assert np.all(np.asarray(again.converged))
     assert _compilations() == before, "a new batch of the same shape recompiled"
+
+
+def _member(scene, width, end_position):
+    return js.Scene(_with_width(scene, width).strip, scene.start,
+                    js.Clamp(end_position, scene.end.tangent, scene.end.width_direction))
+
+
+def test_planar_sweep_uses_the_planar_reduction_and_equals_a_loop():
+    """A sweep of planar members with the default model runs the planar reduction's own solver,
+    vmapped, as js.solve does for each member alone: member by member the loop's energies,
+    reactions and shapes, its formulation and driver; the energy agrees with the elastica shot
+    independently (SciPy); a new batch of the same size does not recompile."""
+    scene = examples.planar()
+    widths = np.array([0.02, 0.08, 0.2])
+    ends = np.array([[0.7, 0.0, 0.0], [0.7, 0.0, 0.0], [0.75, 0.0, -0.05]])
+    sol = js.sweep(scene, width=widths, end_position=ends)
+    assert np.all(np.asarray(sol.converged))
+    assert sol.stats["formulation"] == "planar" and sol.stats["driver"] == ["planar"] * 3
+    for i in range(3):
+        one = js.solve(_member(scene, widths[i], ends[i]))
+        m = sol[i]
+        assert m.stats["driver"] == one.stats["driver"] == "planar" and m.stats["formulation"] == "planar"
+        np.testing.assert_allclose(float(m.energy), float(one.energy), rtol=1e-12)
+        F = np.asarray(one.reactions.end.force)
+        np.testing.assert_allclose(np.asarray(m.reactions.end.force), F, rtol=0, atol=1e-10 * np.abs(F).max())
+        np.testing.assert_allclose(np.asarray(m.sample(11)[1]), np.asarray(one.sample(11)[1]), rtol=0, atol=1e-12)
+        assert int(np.asarray(sol.stats["iterations"])[i]) == int(one.stats["iterations"])
+    ref = clamped_elastica(0.7, 0.0, math.pi / 4, guess=(-0.7, -4 * math.pi**2, 0.0), steps=20)
+    for i in (0, 1):  # E = B / L * (1/2) int theta'^2, B proportional to the width
+        B = float(np.asarray(scene.strip.bending_stiffness)) * widths[i] / float(scene.strip.width)
+        assert abs(float(sol.energy[i]) / B - ref.energy) < 1e-9 * ref.energy
+    before = _compilations()
+    again = js.sweep(scene, width=widths + 0.01, end_position=ends)
+    assert np.all(np.asarray(again.converged))
+    assert _compilations() == before, "a new batch of the same shape recompiled"
+
+
+def test_planar_sweep_solves_refused_members_as_solve_does(monkeypatch):
+    """Members the batched planar solver does not accept are solved again on the host by js.solve
+    (here the general driver, as js.solve uses when the planar solver refuses a scene); their rows
+    replace the batch's, the others keep the batched solver's, and stats["driver"] says which.
+    (The planar solver accepts every cold planar scene we tried, so the refusal is forced.)"""
+    from jaxstrip import _solve as solve_module
+
+    scene = examples.planar()
+    widths = np.array([0.05, 0.15, 0.08])
+    fast = [js.solve(_with_width(scene, w)) for w in widths]
+    real = _sweep._compiled_planar
+
+    def refusing(problem, opts, cold):
+        run = real(problem, opts, cold)
+
+        def refuse_wide(scene, tol, *rest):
+            *out, accept = run(scene, tol, *rest)
+            return (*out, accept & (scene.strip.width < 0.1))
+
+        return refuse_wide
+
+    monkeypatch.setattr(_sweep, "_compiled_planar", refusing)
+    monkeypatch.setattr(solve_module, "_solve_planar", lambda *a, **k: None)  # js.solve: general driver
+    _sweep._vmapped_planar.cache_clear()
+    try:
+        sol = js.sweep(scene, width=widths)
+    finally:
+        _sweep._vmapped_planar.cache_clear()  # later sweeps must not reuse the refusing program
+    general = js.solve(_with_width(scene, widths[1]))
+    assert general.stats["driver"] == "general"
+    assert np.all(np.asarray(sol.converged)) and sol.stats["driver"] == ["planar", "general", "planar"]
+    assert sol[1].stats["driver"] == "general" and sol[1].stats["formulation"] == "planar"
+    for i, expect in ((0, fast[0]), (1, general), (2, fast[2])):
+        np.testing.assert_allclose(float(sol.energy[i]), float(expect.energy), rtol=1e-12)
+        assert int(np.asarray(sol.stats["iterations"])[i]) == int(expect.stats["iterations"])
+        np.testing.assert_allclose(np.asarray(sol[i].control[0]), np.asarray(expect.control[0]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(sol[i].hessian), np.asarray(expect.hessian), rtol=0,
+                                   atol=1e-12 * np.abs(np.asarray(expect.hessian)).max())
+    # The general driver finds the planar solver's equilibrium (same functional, same branch).
+    np.testing.assert_allclose(float(sol.energy[1]), float(fast[1].energy), rtol=1e-10)
+
+
+def test_saddle_direction_batches_member_by_member():
+    """The saddle step's eigenvector under vmap (a custom batching rule that decomposes only when
+    some member is at a saddle) is, member by member, the unbatched one: the eigenvector of the
+    smallest eigenvalue (checked against NumPy) where the member is at a saddle, zero elsewhere."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxstrip._solver import saddle_direction
+
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((5, 7, 7))
+    H = A + A.transpose(0, 2, 1)
+    at = np.array([False, True, False, True, True])
+    batched = jax.jit(jax.vmap(saddle_direction))
+    v = np.asarray(batched(jnp.asarray(at), jnp.asarray(H)))
+    for i in range(5):
+        alone = np.asarray(saddle_direction(jnp.asarray(at[i]), jnp.asarray(H[i])))
+        np.testing.assert_array_equal(v[i], alone)
+        if at[i]:
+            w, V = np.linalg.eigh(H[i])
+            assert abs(abs(v[i] @ V[:, 0]) - 1.0) < 1e-12 and np.linalg.norm(H[i] @ v[i] - w[0] * v[i]) < 1e-12
+        else:
+            assert not v[i].any()
+    assert not np.asarray(batched(jnp.zeros(5, bool), jnp.asarray(H))).any()
+    # Unbatched arguments are broadcast.
+    one = np.asarray(jax.vmap(saddle_direction, in_axes=(None, 0))(True, jnp.asarray(H)))
+    np.testing.assert_array_equal(one[at], v[at])
 
 
 def test_failed_member_does_not_poison_the_others():
@@ -88,7 +196,8 @@ def test_sweep_shards_over_four_cpu_devices():
         sol = js.sweep(scene, width=widths)
         assert len(sol.energy.sharding.device_set) == 4, sol.energy.sharding
         one = js.solve(js.Scene(js.Strip(1.0, widths[5], scene.strip.thickness, scene.strip.youngs_modulus,
-                                         scene.strip.poisson_ratio), scene.start, scene.end), model=js.Model())
+                                         scene.strip.poisson_ratio), scene.start, scene.end))
+        assert sol.stats["driver"][5] == one.stats["driver"] == "planar"
         assert abs(float(sol.energy[5]) / float(one.energy) - 1) < 1e-12
         print("ok", np.asarray(sol.converged).all())
     """)
