@@ -67,6 +67,9 @@ class _Meta:
 class Solution:
     """An equilibrium (or a failed attempt: check ``converged``).
 
+    Batched Solutions (from ``sweep`` or ``jax.vmap``) have a leading batch axis on every array;
+    ``solution[i]`` is member i.
+
     Attributes:
       scene: the Scene that was solved.
       energy: bending energy (units of the input: J for SI), including the faint ruling
@@ -80,8 +83,6 @@ class Solution:
         ``singular``), wall time.
       hessian, constraint_jacobian: the Hessian of the augmented Lagrangian in the free unknowns
         and the clamp-constraint Jacobian at the solution (not differentiated).
-      Batched Solutions (from ``sweep`` or ``jax.vmap``) have a leading batch axis on every
-      array; ``solution[i]`` is member i.
     """
 
     scene: Scene

@@ -1,13 +1,14 @@
-"""Batched solves: ``sweep`` over any array field of a scene with ``jax.vmap``, optionally sharded
-across devices.
+"""Batched solves: ``sweep`` over any array field of a scene in one compiled program: vmapped
+(optionally sharded across devices), or on one CPU device member after member (``jax.lax.map``;
+``_batched_program`` says why).
 
 Every member is solved by the same compiled program; a member that fails keeps its own result
-code and reason and does not affect the others (the batched while loops run until every member
-has stopped, each member's state frozen once it has).
+code and reason and does not affect the others (vmapped, the batched while loops run until every
+member has stopped, each member's state frozen once it has).
 
 Planar sweeps (every member a planar scene, the default model and method: what ``js.solve`` would
 solve with the planar reduction) run the planar reduction's own solver
-(``_planar.planar_equilibrium``) vmapped, as ``js.solve`` does for one concrete planar scene; the
+(``_planar.planar_equilibrium``) over the batch, as ``js.solve`` does for one concrete planar scene; the
 members it does not accept (not converged, or converged to an equilibrium that is not stable) are
 solved again on the host by ``js.solve`` itself, which falls back to the general driver exactly as
 for a single scene.  So every member of a sweep is the Solution a loop of ``js.solve`` calls would
@@ -68,21 +69,54 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
     return batched, in_axes
 
 
+def _batched_program(member, in_axes, sequential: bool):
+    """``member(scene, tol)`` over a batched scene (leaves with ``in_axes`` 0 carry the batch),
+    jitted: ``jax.vmap`` (``sequential`` False), or ``jax.lax.map``, one member after another
+    inside one compiled program (``sequential`` True).
+
+    On a CPU (one device) the sweep maps sequentially, for three measured reasons:
+      * vmap buys nothing for the full model: its Hessian, most of a solve, costs the same per
+        member batched or not (7.5-8.5 ms per member for 16 to 256 members, 7 ms alone);
+      * under vmap every member pays every lax.cond branch and the slowest member's iterations
+        at every loop level, while a mapped member costs what it costs alone;
+      * with jaxlib 0.10 on a 2-core CPU, 256- and 32-member vmapped batches of the full model hung
+        (three times, gdb stacks): jaxlib's batched LAPACK kernels (an eigh and a Cholesky
+        factorisation, concurrently) each wait in ``ParallelBatchMap`` for work queued on XLA's
+        intra-op thread pool whose two threads they occupy.  Mapped members call LAPACK on
+        single matrices.  (``--xla_cpu_multi_thread_eigen=false`` does not prevent it.)
+    Elsewhere (GPUs, several devices: the batch sharded across them) vmap."""
+    if not sequential:
+        return jax.jit(jax.vmap(member, in_axes=(in_axes, None)))
+
+    def run(batched, tol):
+        leaves, tree = jax.tree_util.tree_flatten(batched)
+        axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+
+        def body(mapped):
+            it = iter(mapped)
+            return member(jax.tree_util.tree_unflatten(tree, [next(it) if ax == 0 else x for x, ax in zip(leaves, axes)]),
+                          tol)
+
+        return jax.lax.map(body, [x for x, ax in zip(leaves, axes) if ax == 0])
+
+    return jax.jit(run)
+
+
 @functools.lru_cache(maxsize=None)
-def _vmapped(in_axes, method, constraints, model, disc):
-    """The jitted, vmapped solve for one set of swept fields (in_axes: a Scene of 0 / None leaves,
+def _vmapped(in_axes, method, constraints, model, disc, sequential=False):
+    """The jitted, batched solve for one set of swept fields (in_axes: a Scene of 0 / None leaves,
     hashable) and solver settings; cached so that a new batch of the same shape reuses it."""
 
     def one(scene, tol):
         return solve(scene, method, model=model, discretisation=disc, constraints=constraints, tol=tol, throw=False)
 
-    fn = jax.jit(jax.vmap(one, in_axes=(in_axes, None)))
+    fn = _batched_program(one, in_axes, sequential)
     _BUILT.append(fn)
     return fn
 
 
 @functools.lru_cache(maxsize=None)
-def _vmapped_planar(in_axes, disc):
+def _vmapped_planar(in_axes, disc, sequential=False):
     """The planar reduction's own solve from the start state (``_solve._compiled_planar``, the
     program ``js.solve`` runs for one concrete planar scene), jitted and vmapped over the swept
     fields; cached like ``_vmapped``.  Returns the batched ``_finish`` outputs and ``accept``."""
@@ -91,19 +125,19 @@ def _vmapped_planar(in_axes, disc):
     one = _compiled_planar(problem, opts, True)
 
     def member(scene, tol):
-        # (The scene is returned so that vmap gives every leaf the batch axis, as js.solve under
-        # vmap does: ``solution[i]`` indexes them all.)
+        # (The scene is returned so that every leaf gets the batch axis, as js.solve under vmap
+        # does: ``solution[i]`` indexes them all.)
         return scene, one(scene, tol, None, None, None, opts.first_step)
 
-    fn = jax.jit(jax.vmap(member, in_axes=(in_axes, None)))
+    fn = _batched_program(member, in_axes, sequential)
     _BUILT.append(fn)
     return problem, fn
 
 
-def _planar_sweep(members, batched, in_axes, disc, tol):
+def _planar_sweep(members, batched, in_axes, disc, tol, sequential):
     """Sweep of planar members (see the module docstring): the batched planar solver, then
     ``js.solve`` on the host for the members it does not accept."""
-    problem, fn = _vmapped_planar(in_axes, disc)
+    problem, fn = _vmapped_planar(in_axes, disc, sequential)
     scenes, (control, lam, mu, result, energy, reactions, diag, H, C, accept) = fn(batched, jnp.asarray(tol, float))
     out = [scenes, control, lam, mu, result, energy, reactions, diag, H, C]
     refused = np.flatnonzero(~np.asarray(accept))
@@ -131,8 +165,8 @@ _BUILT: list = []
 def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
           discretisation: Discretisation | None = None, constraints: str = "augmented_lagrangian",
           tol=1e-10, devices=None, **fields) -> Solution:
-    """Solve ``scene`` for a batch of values of one or more of its fields, in one compiled,
-    vmapped program.
+    """Solve ``scene`` for a batch of values of one or more of its fields, in one compiled
+    program.
 
     Example: ``js.sweep(scene, width=np.linspace(0.02, 0.2, 64))``.  Keywords are the strip's
     field names (``width``, ``thickness``, ...) and ``start_position``, ``end_position``,
@@ -148,6 +182,18 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     fail say so and leave the others untouched.  Every member is validated like a Scene (one
     clear error names the first bad member).  A new batch of the same size and fields reuses the
     compiled program.
+
+    Model: as ``js.solve`` chooses for each member.  When every member is a planar scene and
+    ``model`` is None (with the default method and constraints), the batch runs the planar
+    reduction's own solver, vmapped; members it does not accept (not converged, or an
+    equilibrium that is not stable) are solved again on the host by ``js.solve``, which falls back
+    to the general driver as it does for one scene, so every member equals the loop's Solution
+    (``stats["driver"]``: one entry per member, ``"planar"`` or ``"general"``).  Otherwise the
+    full model (``model`` or ``Model()``) is vmapped.
+
+    On one CPU device the members are solved one after another inside the compiled program
+    (``jax.lax.map``), elsewhere vmapped; ``_batched_program`` says why (measurements, and a
+    deadlock of jaxlib's batched LAPACK kernels under vmap on a CPU).
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
@@ -186,7 +232,8 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     model = model or Model()
     disc = discretisation or Discretisation()
     devs = list(devices) if devices is not None else jax.local_devices()
-    if len(devs) > 1 and m % len(devs) == 0:
+    sharded = len(devs) > 1 and m % len(devs) == 0
+    if sharded:
         from jax.sharding import NamedSharding, PartitionSpec, Mesh
 
         mesh = Mesh(np.array(devs), ("batch",))
@@ -194,9 +241,11 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         batched = jax.tree_util.tree_map(
             lambda x, ax: jax.device_put(x, shard) if ax == 0 else x, batched, in_axes,
             is_leaf=lambda x: x is None)
+    # One device of a CPU: members one after another in one compiled program (_batched_program).
+    sequential = not sharded and devs[0].platform == "cpu"
     if planar:
-        return _planar_sweep(members, batched, in_axes, disc, tol)
-    fn = _vmapped(in_axes, method, constraints, model, disc)
+        return _planar_sweep(members, batched, in_axes, disc, tol, sequential)
+    fn = _vmapped(in_axes, method, constraints, model, disc, sequential)
     return fn(batched, jnp.asarray(tol, float))
 
 

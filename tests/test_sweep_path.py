@@ -27,8 +27,8 @@ def _compilations():
 
 
 def test_sweep_equals_a_loop_of_solves_and_does_not_recompile():
-    """A vmapped sweep over widths gives, member by member, the loop's energies, reactions and
-    shapes; a second batch of the same size reuses the compiled program."""
+    """A sweep over widths gives, member by member, the loop's energies, reactions and shapes; a
+    second batch of the same size reuses the compiled program."""
     scene = examples.spatial()
     widths = np.array([0.04, 0.1, 0.16, 0.22])
     sol = js.sweep(scene, width=widths)
