@@ -163,7 +163,7 @@ def _shifted_cholesky_solve(H, g):
 
 
 def _lowest_eigenvector(H):
-    """Eigenvector of the smallest eigenvalue of the symmetric H (LAPACK's, unnormalised sign)."""
+    """Unit eigenvector of the smallest eigenvalue of the symmetric H (with LAPACK's sign)."""
     return jnp.linalg.eigh(H)[1][:, 0]
 
 
@@ -171,12 +171,12 @@ def _lowest_eigenvector(H):
 def saddle_direction(at_saddle, H):
     """The eigenvector of H's most negative eigenvalue where ``at_saddle``, zeros elsewhere.
 
-    The eigendecomposition is the most expensive thing in a Newton iteration after the Hessian,
-    and is needed only at saddles.  Alone, ``lax.cond`` skips it; under ``vmap`` a cond with a
-    batched predicate runs both branches for every member, every iteration.  The batching rule
-    below decides once per batch instead: it decomposes (every member's H, as the unbatched
-    function would) only when some member is at a saddle, so each member's result is what it is
-    alone."""
+    The eigendecomposition (0.3 ms for the 40 unknowns of the full model on a CPU, about a
+    Cholesky factorisation's cost) is needed only at saddles.  Alone, ``lax.cond`` skips it; under
+    ``vmap`` a cond with a batched predicate runs both branches for every member, every
+    iteration.  The batching rule below decides once per batch instead: it decomposes (every
+    member's H, as the unbatched function would) only when some member is at a saddle, so each
+    member's result is what it is alone."""
     return jax.lax.cond(at_saddle, _lowest_eigenvector, lambda H: jnp.zeros(H.shape[-1], H.dtype), H)
 
 
