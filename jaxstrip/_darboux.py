@@ -335,7 +335,7 @@ class DarbouxProblem:
         top = jnp.concatenate([R, p[:, None]], axis=1)
         return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]], dtype=R.dtype)])
 
-    def end_derivatives(self, z, data, lam):
+    def end_derivatives(self, z, data, lam, mu=None):
         r"""The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
         lam . c + load potential (n_free, n_free), without differentiating through the product
         of the N step transforms.
@@ -406,7 +406,23 @@ class DarbouxProblem:
         X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
             jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
         Hf = Hf + X + X.T
-        return c, C, Hf[free][:, free]
+        if mu is None:
+            return c, C, Hf[free][:, free]
+        # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
+        # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
+        W2 = jax.grad(psi)(G, lam + mu * c)
+        g = (jnp.einsum("ab,pab->p", G.T @ W2, gens) @ J)[free]
+        return c, C, Hf[free][:, free], g
+
+    def derivatives(self, z, data, lam, mu):
+        """What a Newton iteration needs in one pass: the gradient of ``objective`` (where the
+        strip is regular), the end conditions c, ``hessian_and_jacobian``'s H and C.  The end
+        conditions' gradient comes from their Jacobian, so nothing is differentiated through
+        the integrator."""
+        c, C, Hc, g_end = self.end_derivatives(z, data, lam, mu)
+        g = jax.grad(self.energy)(z, data) + g_end
+        H = jax.hessian(self.energy)(z, data) + Hc
+        return g, c, H + mu * (C.T @ C), C
 
     def hessian(self, z, data, lam, mu):
         return self.hessian_and_jacobian(z, data, lam, mu)[0]

@@ -150,7 +150,7 @@ def _compiled_nlp(problem, constraints: str):
     def lagrangian(z, data, mu, lam, sigma):
         return sigma * f(z, data, mu) + jnp.dot(lam, g(z, data))
 
-    if isinstance(problem, DarbouxProblem):
+    if isinstance(problem, DarbouxProblem) and problem.formulation == "darboux":  # (not the planar reduction)
         # The Newton solver's structured second variation of the end conditions (per-step blocks
         # and prefix sums) instead of autodiff through the integrator: the same matrix, 3x cheaper.
         def hess(z, data, mu, lam, sigma):

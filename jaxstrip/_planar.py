@@ -96,6 +96,16 @@ class PlanarProblem(DarbouxProblem):
     def metric(self):
         return self.mass  # unknowns: kappa only
 
+    def hessian_and_jacobian(self, z, data, lam, mu):
+        """For the general driver: autodiff of the reduction's own small functional (the Darboux
+        problem's structured end derivatives are for its six spatial conditions)."""
+        return self.autodiff_hessian_and_jacobian(z, data, lam, mu)
+
+    def derivatives(self, z, data, lam, mu):
+        """(gradient of ``objective``, c, H, C) for the general driver, by autodiff."""
+        H, C = self.hessian_and_jacobian(z, data, lam, mu)
+        return jax.grad(self.objective)(z, data, lam, mu), self.constraints(z, data), H, C
+
     def expand(self, z, data=None):
         return z, jnp.zeros_like(z)
 
@@ -207,6 +217,12 @@ class PlanarProblem(DarbouxProblem):
         """Largest distance (units L) between the knots of two states."""
         return jnp.max(jnp.linalg.norm(self._knot_positions(za) - self._knot_positions(zb), axis=1))
 
+    def start_multipliers(self, z0):
+        """The end conditions' multipliers of the start arc kappa = c (``initial_state``): an arc
+        carries no end force and the constant moment c, so M z + C^T lam = 0 exactly for
+        lam = (0, 0, -c) (M z = c e, C's third row e at the arc's own end pose)."""
+        return jnp.stack([jnp.zeros((), z0.dtype), jnp.zeros((), z0.dtype), -z0[0]])
+
     def initial_state(self, data):
         """The uniform arc (constant kappa = c, |c| >= MIN_PREBEND) whose end pose best fits the
         requested one (as the Darboux start state restricted to planar arcs), closed form."""
@@ -315,9 +331,13 @@ class _Continuation(NamedTuple):
     result: jax.Array
 
 
-def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols, first_step):
+def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols, first_step, exact_start=False):
     """Follow the clamp poses from ``data0`` (where z0 is an equilibrium) to ``data`` as
     ``_solver.run_solver`` does (same steps, tolerances, predictor cap and branch check).
+
+    ``exact_start``: (z0, lam0) is an exact equilibrium at ``data0`` (the start arc with its
+    multipliers, ``start_multipliers``), so the general driver's first stage, a re-solve at h = 0,
+    is skipped: the continuation starts from the Hessian and Jacobian there.
 
     Returns (z, lam, Hessian of the Lagrangian, constraint Jacobian, result, iterations, stages);
     result 0 (converged) or RESULTS.continuation_failed."""
@@ -365,9 +385,12 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
                              s.steps + r.steps, s.stages + 1, result)
 
     n = z0.shape[0]
-    s0 = _Continuation(jnp.asarray(0.0), jnp.asarray(first_step, float), jnp.asarray(False), z0, lam0,
-                       jnp.zeros((n, n), z0.dtype), jnp.zeros((3, n), z0.dtype), jnp.asarray(0), jnp.asarray(0),
-                       jnp.asarray(-1))
+    if exact_start:
+        _, _, C0, H0 = problem.kkt_terms(z0, lam0, data0)
+    else:
+        H0, C0 = jnp.zeros((n, n), z0.dtype), jnp.zeros((3, n), z0.dtype)
+    s0 = _Continuation(jnp.asarray(0.0), jnp.asarray(first_step, float), jnp.asarray(exact_start), z0, lam0,
+                       H0, C0, jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
     # One more Newton step at the converged point (quadratic convergence: residual 1e-10 -> 1e-20),

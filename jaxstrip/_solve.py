@@ -242,9 +242,11 @@ def _compiled_planar(problem: PlanarProblem, opts: SolverOptions, cold: bool):
         if cold:
             control, (p1, t1, e1) = problem.initial_state(data)
             data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1)
-            z0, lam0 = problem.compress(control, data0), jnp.zeros(3)
+            z0 = problem.compress(control, data0)
+            lam0 = problem.start_multipliers(z0)  # an exact equilibrium: no re-solve at h = 0
         tols = default_tolerances(tol)
-        z, lam, H, C, result, steps, stages = planar_equilibrium(problem, opts, z0, lam0, data0, data, tols, first_step)
+        z, lam, H, C, result, steps, stages = planar_equilibrium(problem, opts, z0, lam0, data0, data, tols, first_step,
+                                                                 exact_start=cold)
         # The matrix the general driver factorises (and reports): H + mu0 C^T C.
         mu = tols.mu0
         out = _finish(problem, z, lam, mu, result, data, H + mu * (C.T @ C), C, steps, stages,
@@ -315,6 +317,15 @@ def _default_start(problem):
     return jax.jit(start)
 
 
+# The planar solver's first continuation step from the start arc (the general driver's is 0.25): a
+# rejected stage costs a whole corrector, and from the best-fitting arc the first quarter of the
+# homotopy often moves the shape by more than the branch check allows (0.128 L on the planar
+# example).  Measured on six planar scenes (the example, pure shortenings to 0.7 and 0.3, three
+# tilted ends): 82 Newton iterations in 30 stages in all, against 107 in 35 with 0.25; same
+# equilibria (tests/test_planar_reduction.py checks them against the general driver).
+PLANAR_FIRST_STEP = 0.125
+
+
 def _solve_planar(scene, problem, init, tol, data=None, L=None):
     """The planar reduction's own small solver (``_planar.planar_equilibrium``, one compiled call
     with its set-up).  It returns only what it finds converged and stable, and None otherwise:
@@ -323,7 +334,7 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
     opts = SolverOptions()
     t_start = time.perf_counter()
     if init is None:
-        out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, opts.first_step)
+        out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, PLANAR_FIRST_STEP)
     else:
         z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
         out = _compiled_planar(problem, opts, False)(scene, tol, z0, lam0, data0, 1.0)

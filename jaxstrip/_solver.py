@@ -340,9 +340,12 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
     def body(s):
         z, lam = s.z, s.lam
-        g = grad(z, data, lam, mu)
-        c = problem.constraints(z, data)
-        H, C = problem.hessian_and_jacobian(z, data, lam, mu)
+        if hasattr(problem, "derivatives"):  # one pass (the Darboux problem: no autodiff through the integrator)
+            g, c, H, C = problem.derivatives(z, data, lam, mu)
+        else:
+            g = grad(z, data, lam, mu)
+            c = problem.constraints(z, data)
+            H, C = problem.hessian_and_jacobian(z, data, lam, mu)
         f0 = phi(z, lam)
         gnorm = jnp.max(jnp.abs(g))
         cmax = jnp.max(jnp.abs(c))

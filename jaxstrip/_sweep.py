@@ -26,7 +26,7 @@ import numpy as np
 from ._planar import is_planar
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Solution, _Meta
-from ._solve import _compiled_planar, make_any_problem, solve
+from ._solve import PLANAR_FIRST_STEP, _compiled_planar, make_any_problem, solve
 from ._solver import SolverOptions
 
 __all__ = ["sweep", "SWEEP_FIELDS"]
@@ -127,7 +127,7 @@ def _vmapped_planar(in_axes, disc, sequential=False):
     def member(scene, tol):
         # (The scene is returned so that every leaf gets the batch axis, as js.solve under vmap
         # does: ``solution[i]`` indexes them all.)
-        return scene, one(scene, tol, None, None, None, opts.first_step)
+        return scene, one(scene, tol, None, None, None, PLANAR_FIRST_STEP)
 
     fn = _batched_program(member, in_axes, sequential)
     _BUILT.append(fn)
