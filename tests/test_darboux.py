@@ -222,6 +222,14 @@ def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     assert np.max(np.abs(C - Ca)) < 1e-13
     c = P.end_derivatives(z, data, lam)[0]
     assert np.max(np.abs(c - P.constraints(z, data))) < 1e-14
+    # The Newton loop's one-pass derivatives: the gradient of the augmented Lagrangian from the
+    # end Jacobian, against reverse mode through the integrator.
+    g, c2, H2, C2 = jax.jit(P.derivatives)(z, data, lam, 2.0)
+    ga = jax.jit(jax.grad(P.objective))(z, data, lam, 2.0)
+    assert np.isfinite(float(P.objective(z, data, lam, 2.0)))
+    assert np.max(np.abs(g - ga)) < 1e-13 * np.max(np.abs(ga))
+    assert np.max(np.abs(H2 - H)) < 1e-14 * np.max(np.abs(H)) and np.max(np.abs(C2 - C)) < 1e-14
+    assert np.max(np.abs(c2 - c)) < 1e-14
 
 
 def test_fixed_clamp_rulings():
