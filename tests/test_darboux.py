@@ -197,7 +197,8 @@ def test_darboux_derivatives_match_finite_differences():
         assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))
 
 
-@pytest.mark.parametrize("clamp_ruling,loaded", [("free", False), ("fixed", False), ("free", True)])
+@pytest.mark.parametrize("clamp_ruling,loaded", [("free", False), pytest.param("fixed", False, marks=pytest.mark.slow),
+                                                  ("free", True)])
 def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     """The solver's Hessian of the Lagrangian (end conditions assembled from per-step blocks and
     prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the whole
