@@ -230,10 +230,15 @@ class DarbouxProblem:
     def constraints(self, z, data):
         """The second clamp's six conditions (dimensionless), in the clamp's own axes; under load
         control five: the position only across the force (``across_axes``), the full frame."""
-        F1, x1 = self.end_pose(self.expand(z), data)
+        return self._end_terms(*self.end_pose(self.expand(z), data), data)[0]
+
+    def _end_terms(self, F1, x1, data):
+        """The end conditions and the load potential of the end pose (F1, x1) in the scene's axes."""
         Fc = frame_matrix(data.t1, data.e1)
         axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
-        return jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+        c = jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+        load = -jnp.dot(data.f1, x1) if self.loaded else jnp.zeros((), x1.dtype)
+        return c, load
 
     def load_potential(self, z, data):
         """Potential of the dead end force, -f . gamma(1) (units B / L; zero for a clamped end).
@@ -242,7 +247,7 @@ class DarbouxProblem:
         clamp's reaction then balances the load)."""
         if not self.loaded:
             return jnp.zeros((), z.dtype)
-        return -jnp.dot(data.f1, self.end_pose(self.expand(z), data)[1])
+        return self._end_terms(*self.end_pose(self.expand(z), data), data)[1]
 
     def constraint_weights(self):
         return jnp.ones(self.n_constraints)
@@ -300,8 +305,9 @@ class DarbouxProblem:
         the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*.
 
         The end conditions' part comes from ``end_derivatives`` (the second variation of the
-        product of step transforms, assembled from per-step blocks; 10x cheaper than autodiff
-        of the integrator); the energy's from autodiff of its local density."""
+        product of step transforms, assembled from per-step blocks; a third of the cost of autodiff
+        through the integrator, experiments/hessian_benchmark.py); the energy's from autodiff of
+        its local density."""
         _, C, Hc = self.end_derivatives(z, data, lam)
         H = jax.hessian(self.energy)(z, data) + Hc
         return H + mu * (C.T @ C), C
@@ -318,12 +324,7 @@ class DarbouxProblem:
         """The end conditions and the load potential as functions of the end pose G (4 x 4, in
         the start clamp's axes): both are affine in G's entries."""
         F0 = frame_matrix(data.t0, data.e0)
-        F1, x1 = F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3]
-        Fc = frame_matrix(data.t1, data.e1)
-        axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
-        c = jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
-        load = -jnp.dot(data.f1, x1) if self.loaded else jnp.zeros((), G.dtype)
-        return c, load
+        return self._end_terms(F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3], data)
 
     def _step_matrix(self, r, kg0):
         """One step's transform exp(Omega) as a 4 x 4 matrix, from kappa_n (r[:3]) and d0 (r[3:])
