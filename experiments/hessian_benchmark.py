@@ -35,9 +35,7 @@ from jaxstrip._solver import SolverOptions
 
 
 class _StructuredHessianOnly(DarbouxProblem):
-    @property
-    def derivatives(self):  # hidden: the Newton loop falls back to grad + constraints + hessian_and_jacobian
-        raise AttributeError("derivatives")
+    derivatives = None  # the Newton loop then evaluates grad, constraints and hessian_and_jacobian apart
 
 
 class _Autodiff(_StructuredHessianOnly):

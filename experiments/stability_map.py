@@ -234,52 +234,51 @@ def solve_grid(methods, quick, log, checkpoint=None, axes=AXES, resume=None):
     earlier JSONs of the same grid, with every method of this run) are kept, not solved again."""
     shortenings, angles = grid(quick)
     cells = {}
+
+    def runs(m, i, j):  # whether method m solves cell (i, j) (on the full grid L-BFGS runs its subgrid only)
+        return quick or m not in SUBGRID or SUBGRID[m](i, j)
+
+    def kept(key):  # a cell of an earlier run with every method of this one
+        return bool(resume) and key in resume and all(m in resume[key]["methods"] for m in methods)
+
+    todo = [(axis, i, s, j, a, f"{axis}|{s:.3f}|{a:.4f}")
+            for axis in axes for i, s in enumerate(shortenings) for j, a in enumerate(angles)]
     # Warm up (compile) only the methods that some cell still to be solved runs.
-    needed = set()
-    for axis in axes:
-        for i, s in enumerate(shortenings):
-            for j, a in enumerate(angles):
-                key = f"{axis}|{s:.3f}|{a:.4f}"
-                if resume and key in resume and all(m in resume[key]["methods"] for m in methods):
-                    continue
-                needed |= {m for m in methods if quick or m not in SUBGRID or SUBGRID[m](i, j)}
+    needed = {m for (_, i, _, j, _, key) in todo if not kept(key) for m in methods if runs(m, i, j)}
     compile_s = warm_up([m for m in methods if m in needed], log)
-    for axis in axes:
-        for i, s in enumerate(shortenings):
-            for j, a in enumerate(angles):
-                if not quick and all(m in SUBGRID and not SUBGRID[m](i, j) for m in methods if m != "newton-full"):
-                    continue  # a part that runs only subgrid methods (merged with the others later)
-                sc = scene(axis, float(s), float(a))
-                key = f"{axis}|{s:.3f}|{a:.4f}"
-                if resume and key in resume and all(m in resume[key]["methods"] for m in methods):
-                    cells[key] = resume[key]
-                    log(f"{axis:9s} s={s:.2f} a={a / math.pi:.3f}pi kept from --resume")
-                    continue
-                row = {}
-                full = run(sc, METHODS["newton-full"])
-                ref = reference(sc, full)
-                for m in methods:
-                    if not quick and m in SUBGRID and not SUBGRID[m](i, j):
-                        row[m] = {"class": "not run", "converged": False}
-                        continue
-                    r = full if m == "newton-full" else run(sc, METHODS[m])
-                    r = dict(r)
-                    r["class"] = compare(r, ref)
-                    row[m] = r
-                info = dict(axis=axis, shortening=float(s), angle=float(a))
-                if ref is not None:
-                    info.update(reference_kind=ref["kind"], reference_energy=ref["energy"],
-                                reference_stable=ref["stable"])
-                    if axis == "bending":
-                        info["elastica_error"] = elastica_check(ref, float(s), float(a), ref["_sol"])
-                else:
-                    info.update(reference_kind="none")
-                cells[key] = dict(info, methods=row)
-                summary = " ".join(f"{m}:{_short(row[m])}" for m in methods)
-                log(f"{axis:9s} s={s:.2f} a={a / math.pi:.3f}pi ref={info['reference_kind']:11s} {summary}")
-                if checkpoint:  # after every cell: a part stopped early keeps what it solved
-                    checkpoint(dict(shortenings=shortenings.tolist(), angles=angles.tolist(), cells=cells,
-                                    compile_s=compile_s))
+    for axis, i, s, j, a, key in todo:
+        if not quick and not any(runs(m, i, j) for m in methods if m != "newton-full"):
+            continue  # a part that runs only subgrid methods (merged with the others later)
+        sc = scene(axis, float(s), float(a))
+        if kept(key):
+            cells[key] = resume[key]
+            log(f"{axis:9s} s={s:.2f} a={a / math.pi:.3f}pi kept from --resume")
+            continue
+        row = {}
+        full = run(sc, METHODS["newton-full"])
+        ref = reference(sc, full)
+        for m in methods:
+            if not runs(m, i, j):
+                row[m] = {"class": "not run", "converged": False}
+                continue
+            r = full if m == "newton-full" else run(sc, METHODS[m])
+            r = dict(r)
+            r["class"] = compare(r, ref)
+            row[m] = r
+        info = dict(axis=axis, shortening=float(s), angle=float(a))
+        if ref is not None:
+            info.update(reference_kind=ref["kind"], reference_energy=ref["energy"],
+                        reference_stable=ref["stable"])
+            if axis == "bending":
+                info["elastica_error"] = elastica_check(ref, float(s), float(a), ref["_sol"])
+        else:
+            info.update(reference_kind="none")
+        cells[key] = dict(info, methods=row)
+        summary = " ".join(f"{m}:{_short(row[m])}" for m in methods)
+        log(f"{axis:9s} s={s:.2f} a={a / math.pi:.3f}pi ref={info['reference_kind']:11s} {summary}")
+        if checkpoint:  # after every cell: a part stopped early keeps what it solved
+            checkpoint(dict(shortenings=shortenings.tolist(), angles=angles.tolist(), cells=cells,
+                            compile_s=compile_s))
     return dict(shortenings=shortenings.tolist(), angles=angles.tolist(), cells=cells, compile_s=compile_s)
 
 

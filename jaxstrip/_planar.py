@@ -101,10 +101,9 @@ class PlanarProblem(DarbouxProblem):
         problem's structured end derivatives are for its six spatial conditions)."""
         return self.autodiff_hessian_and_jacobian(z, data, lam, mu)
 
-    def derivatives(self, z, data, lam, mu):
-        """(gradient of ``objective``, c, H, C) for the general driver, by autodiff."""
-        H, C = self.hessian_and_jacobian(z, data, lam, mu)
-        return jax.grad(self.objective)(z, data, lam, mu), self.constraints(z, data), H, C
+    # No one-pass derivatives (the Darboux problem's are for its six spatial conditions): the
+    # general driver evaluates gradient, constraints and ``hessian_and_jacobian`` separately.
+    derivatives = None
 
     def expand(self, z, data=None):
         return z, jnp.zeros_like(z)

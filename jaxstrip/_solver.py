@@ -340,7 +340,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
     def body(s):
         z, lam = s.z, s.lam
-        if hasattr(problem, "derivatives"):  # one pass (the Darboux problem: no autodiff through the integrator)
+        if getattr(problem, "derivatives", None) is not None:  # one pass (Darboux: no autodiff through the integrator)
             g, c, H, C = problem.derivatives(z, data, lam, mu)
         else:
             g = grad(z, data, lam, mu)
