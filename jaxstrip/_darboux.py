@@ -16,7 +16,7 @@ curvature: the paper's constraints (5), (11) hold exactly (to the integration er
 default settings), and the strip is an isometric image of the flat one.  What is left are the
 six conditions of the second clamp,
 
-    c = ( F_1^T (\gamma(1) - p_1),   vee(skew(F_1^T F(1))) )  = 0,
+    c = ( F_1^T (\gamma(1) - p_1),   2 vee(skew(R)) / sqrt(1 + tr R) )  = 0,   R = F_1^T F(1),
 
 imposed as equality constraints with multipliers (the multipliers are the clamp's force and
 moment).  Under load control (``loaded``: ``Scene(end_force=F)``, f = F L^2 / B) the end slides
@@ -83,6 +83,20 @@ for _i, (_r, _c) in enumerate(((2, 1), (0, 2), (1, 0))):
 
 def _vee_skew(R):
     return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+
+
+def rotation_condition(R):
+    """The rotational end condition of the frame mismatch R (a rotation by theta about n):
+
+        2 vee(skew(R)) / sqrt(1 + tr R) = 2 sin(theta / 2) n   (0 <= theta < pi),
+
+    twice the vector part of R's unit quaternion.  It vanishes only at R = I, while vee(skew(R))
+    = sin(theta) n vanishes for a half turn too (the stability maps found solves converging on end
+    frames turned by pi).  Both have the same value and first derivative at R = I, so equilibria,
+    multipliers (clamp moments), reactions, the second variation on the constraint manifold and
+    implicit derivatives are the same; only the Newton iterates far from the solution differ.
+    (At theta = pi it is discontinuous: the floor on 1 + tr R keeps it finite there.)"""
+    return 2.0 * _vee_skew(R) / jnp.sqrt(jnp.maximum(1.0 + jnp.trace(R), 1e-24))
 
 
 def across_axes(Fc, a):
@@ -236,7 +250,7 @@ class DarbouxProblem:
         """The end conditions and the load potential of the end pose (F1, x1) in the scene's axes."""
         Fc = frame_matrix(data.t1, data.e1)
         axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
-        c = jnp.concatenate([axes @ (x1 - data.p1), _vee_skew(Fc.T @ F1)])
+        c = jnp.concatenate([axes @ (x1 - data.p1), rotation_condition(Fc.T @ F1)])
         load = -jnp.dot(data.f1, x1) if self.loaded else jnp.zeros((), x1.dtype)
         return c, load
 
@@ -322,7 +336,8 @@ class DarbouxProblem:
     # ------------------------------------------------------------------ structured derivatives
     def _end_conditions(self, G, data):
         """The end conditions and the load potential as functions of the end pose G (4 x 4, in
-        the start clamp's axes): both are affine in G's entries."""
+        the start clamp's axes): the load potential and the position conditions are affine in
+        G's entries, the rotational conditions (``rotation_condition``) are not."""
         F0 = frame_matrix(data.t0, data.e0)
         return self._end_terms(F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3], data)
 
@@ -344,15 +359,18 @@ class DarbouxProblem:
         The end pose is G = T_1 ... T_N, each T_j = exp(Omega_j) depending only on the 2 (p + 1)
         control values y_j of its knot span.  With the body velocities u_j = vee(T_j^{-1} dT_j)
         (6 x 2(p+1)) carried to the end frame, eta_j = Ad(S_{j+1}^{-1}) u_j (S_j = T_j ... T_N),
-        the first variation is G^{-1} dG = hat(sum_j eta_j dy_j), and for psi(G) = <W, G>
-        (lam . c and the load potential are affine in G, W = dpsi/dG)
+        the first variation is G^{-1} dG = hat(sum_j eta_j dy_j), and for psi = lam . c + load
+        potential, with W = dpsi/dG at G and S_pq = d^2 psi(G (I + hat(xi))) / dxi_p dxi_q,
 
-            d^2 psi = sum_j d^2_{y_j} <W_j, T_j>  +  2 sum_{j<k} <G^T W, hat(eta_j dy_j) hat(eta_k dy_k)>,
+            d^2 psi = sum_j d^2_{y_j} <W_j, T_j>  +  2 sum_{j<k} <G^T W, hat(eta_j dy_j) hat(eta_k dy_k)>
+                      + (J dy)^T S (J dy),
 
-        W_j = (T_1..T_{j-1})^T W S_{j+1}^T.  The first sum is one small autodiff Hessian per step;
-        the second is sum_k K_k^T Q eta_k (+ transpose) with the prefix sums K_k = sum_{j<k} eta_j
-        (scattered into the unknowns) and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6): O(N n) work
-        instead of n passes of forward mode over the whole integrator."""
+        W_j = (T_1..T_{j-1})^T W S_{j+1}^T, J = sum_j eta_j (scattered into the unknowns).  The
+        first two terms are psi's first derivative along the second variation of G: one small
+        autodiff Hessian per step, and sum_k K_k^T Q eta_k (+ transpose) with the prefix sums
+        K_k = sum_{j<k} eta_j and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6).  The last is psi's
+        own curvature in the end pose (the rotational conditions are not affine in G).  O(N n)
+        work instead of n passes of forward mode over the whole integrator."""
         k, a = self.expand(z)
         n, q = self.n, self.disc.degree + 1
         cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
@@ -391,9 +409,14 @@ class DarbouxProblem:
             jnp.arange(self.n_steps)[:, None, None], jnp.arange(6)[None, :, None], ycols[:, None, :]].add(eta)
         J = jnp.sum(Jsc, axis=0)
         gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
-        A = jax.vmap(lambda E: self._end_conditions(G @ E, data)[0] - self._end_conditions(jnp.zeros_like(G), data)[0])(gens)
+
+        def moved(xi):  # the end pose moved by the body velocity xi (to first order)
+            return G + G @ jnp.einsum("p,pab->ab", xi, gens)
+
+        xi0 = jnp.zeros(6, T.dtype)
+        A = jax.jacfwd(lambda xi: self._end_conditions(moved(xi), data)[0])(xi0)  # (m, 6)
         free = jnp.asarray(self.free_full)
-        C = (A.T @ J)[:, free]
+        C = (A @ J)[:, free]
         # Per-step second derivatives, at the transported weights W_j.
         Wj = jnp.einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
         hr = jax.vmap(jax.hessian(lambda rr, Wm: jnp.sum(Wm * self._step_matrix(rr, data.kg0))))(r, Wj)
@@ -406,7 +429,8 @@ class DarbouxProblem:
         M = jnp.einsum("npc,pq,nqm->ncm", K, Q, eta)  # (N, 2n, 2q)
         X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
             jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
-        Hf = Hf + X + X.T
+        Sg = jax.hessian(lambda xi: psi(moved(xi), lam))(xi0)
+        Hf = Hf + X + X.T + J.T @ Sg @ J
         if mu is None:
             return c, C, Hf[free][:, free]
         # The gradient of (lam + mu c) . c + load potential, whose value is the augmented

@@ -166,7 +166,10 @@ class PlanarProblem(DarbouxProblem):
         g = M @ z + C.T @ lam
         if not hessian:
             return g, c, C
-        H = M - (Iq.T * (w * (lam[0] * cs + lam[1] * sn))) @ Iq - lam[2] * jnp.sin(a) * jnp.outer(e, e)
+        # (Written I^T (v I), not (I^T v) I: XLA on a CPU fuses cos and sin into the transposed
+        # operand of the second form and recomputes them for every output entry, 3x slower.)
+        v = w * (lam[0] * cs + lam[1] * sn)
+        H = M - Iq.T @ (v[:, None] * Iq) - lam[2] * jnp.sin(a) * jnp.outer(e, e)
         return g, c, C, H
 
     def end_pose_error(self, z, data):
@@ -257,20 +260,24 @@ class _Corrector(NamedTuple):
     g: jax.Array  # gradient of the Lagrangian at (z, lam)
     c: jax.Array
     jacobian: jax.Array
+    hessian: jax.Array  # of the Lagrangian at (z, lam)
     steps: jax.Array
     done: jax.Array
     failed: jax.Array
 
 
-def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps):
+def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps, terms=None):
     """Newton on the KKT conditions (M z + C^T lam = 0, c = 0) with backtracking on the residual
     |g|^2 + |c|^2; converged when |g| <= gtol max(1, Xi) and |c| <= ctol (the general driver's
-    test).  Returns the final _Corrector and the Hessian of the Lagrangian there."""
+    test).  ``terms``: ``problem.kkt_terms`` at (z, lam, data) when the caller has them.  Returns
+    the final _Corrector, which carries the KKT terms at its point.
+
+    Every trial point of the line search is evaluated with its Hessian: nearly every trial is
+    accepted (full steps near a solution), and then the next iteration, the tangent predictor of
+    the next stage and the caller's polishing step need no evaluation of their own (each costs
+    about 0.1 ms on a CPU, a third of an iteration)."""
     n = z.shape[0]
     M = jnp.asarray(problem.mass)
-
-    def first(z, lam):
-        return problem.kkt_terms(z, lam, data, hessian=False)
 
     def converged(z, g, c):
         energy = 0.5 * jnp.dot(z, M @ z)
@@ -284,34 +291,33 @@ def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps):
         return ~s.done & ~s.failed & (s.steps < max_steps)
 
     def body(s):
-        _, _, _, H = problem.kkt_terms(s.z, s.lam, data)
-        C = s.jacobian
+        H, C = s.hessian, s.jacobian
         K = jnp.block([[H, C.T], [C, jnp.zeros((3, 3), z.dtype)]])
         step = -jnp.linalg.solve(K, jnp.concatenate([s.g, s.c]))
         dz, dlam = step[:n], step[n:]
         r0 = size(s.g, s.c)
 
         def at(a):
-            g, c, C = first(s.z + a * dz, s.lam + a * dlam)
-            return a, g, c, C, size(g, c), 0
+            g, c, C, H = problem.kkt_terms(s.z + a * dz, s.lam + a * dlam, data)
+            return a, g, c, C, H, size(g, c), 0
 
         def ls_cond(cc):
-            a, _, _, _, ra, k = cc
+            a, ra, k = cc[0], cc[5], cc[6]
             return (ra > (1.0 - 1e-4 * a) * r0) & (k < 30)
 
         def ls_body(cc):
-            return at(0.5 * cc[0])[:5] + (cc[5] + 1,)
+            return at(0.5 * cc[0])[:6] + (cc[6] + 1,)
 
-        a, g, c, C, ra, _ = jax.lax.while_loop(ls_cond, ls_body, at(1.0))
+        a, g, c, C, H, ra, _ = jax.lax.while_loop(ls_cond, ls_body, at(1.0))
         ok = (ra <= (1.0 - 1e-4 * a) * r0) & jnp.all(jnp.isfinite(step))
         keep = lambda new, old: jnp.where(ok, new, old)
         z_new, lam_new = s.z + a * dz, s.lam + a * dlam
         return _Corrector(keep(z_new, s.z), keep(lam_new, s.lam), keep(g, s.g), keep(c, s.c), keep(C, s.jacobian),
-                          s.steps + 1, ok & converged(z_new, g, c), ~ok)
+                          keep(H, s.hessian), s.steps + 1, ok & converged(z_new, g, c), ~ok)
 
-    g, c, C = first(z, lam)
-    s = jax.lax.while_loop(cond, body, _Corrector(z, lam, g, c, C, jnp.asarray(0), converged(z, g, c), jnp.asarray(False)))
-    return s, problem.kkt_terms(s.z, s.lam, data)[3]
+    g, c, C, H = problem.kkt_terms(z, lam, data) if terms is None else terms
+    return jax.lax.while_loop(cond, body, _Corrector(z, lam, g, c, C, H, jnp.asarray(0), converged(z, g, c),
+                                                     jnp.asarray(False)))
 
 
 INTERMEDIATE_TOL = 1e-4
@@ -323,8 +329,10 @@ class _Continuation(NamedTuple):
     started: jax.Array
     z: jax.Array
     lam: jax.Array
-    hessian: jax.Array
+    g: jax.Array  # the KKT terms at (z, lam) and the stage's clamp poses (kkt_terms)
+    c: jax.Array
     jacobian: jax.Array
+    hessian: jax.Array
     steps: jax.Array
     stages: jax.Array
     result: jax.Array
@@ -351,7 +359,8 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
     def body(s):
         h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
         final = h_try >= 1.0
-        d = interpolate_data(data0, data, h_try)
+        # (The last stage at exactly the requested poses: the KKT terms it leaves are the solution's.)
+        d = jax.tree.map(lambda a, b: jnp.where(final, a, b), data, interpolate_data(data0, data, h_try))
         # Intermediate stages only have to stay on the branch (the branch check below measures
         # shapes to 0.1 L): 1e-4 is plenty and saves a Newton step per stage.
         gtol = jnp.where(final, tols.gradient, jnp.maximum(tols.loose_gradient, INTERMEDIATE_TOL))
@@ -371,7 +380,7 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
         pred_ok = s.started & jnp.all(jnp.isfinite(t))
         z_pred = jnp.where(pred_ok, s.z + cap * step * dz, s.z)
         lam_pred = jnp.where(pred_ok, s.lam + cap * step * dlam, s.lam)
-        r, H = _correct(problem, z_pred, lam_pred, d, gtol, ctol, opts.max_newton)
+        r = _correct(problem, z_pred, lam_pred, d, gtol, ctol, opts.max_newton)
         near = problem.shape_distance(r.z, z_pred, d) <= opts.max_correction
         ok = r.done & (near | ~s.started)
         h = jnp.where(ok, h_try, s.h)
@@ -379,24 +388,25 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
         result = jnp.where(ok & final, 0, jnp.where(dh < opts.min_step, int(RESULTS.continuation_failed), -1))
         result = jnp.where(~s.started & ~ok, int(RESULTS.continuation_failed), result)
         keep = lambda a, b: jnp.where(ok, a, b)
-        return _Continuation(h, dh, jnp.asarray(True), keep(r.z, s.z), keep(r.lam, s.lam),
-                             keep(H, s.hessian), keep(r.jacobian, s.jacobian),
+        return _Continuation(h, dh, jnp.asarray(True), keep(r.z, s.z), keep(r.lam, s.lam), keep(r.g, s.g),
+                             keep(r.c, s.c), keep(r.jacobian, s.jacobian), keep(r.hessian, s.hessian),
                              s.steps + r.steps, s.stages + 1, result)
 
     n = z0.shape[0]
     if exact_start:
-        _, _, C0, H0 = problem.kkt_terms(z0, lam0, data0)
-    else:
-        H0, C0 = jnp.zeros((n, n), z0.dtype), jnp.zeros((3, n), z0.dtype)
+        terms0 = problem.kkt_terms(z0, lam0, data0)
+    else:  # not used: the first stage re-solves at h = 0
+        terms0 = (jnp.zeros(n, z0.dtype), jnp.zeros(3, z0.dtype), jnp.zeros((3, n), z0.dtype),
+                  jnp.zeros((n, n), z0.dtype))
     s0 = _Continuation(jnp.asarray(0.0), jnp.asarray(first_step, float), jnp.asarray(exact_start), z0, lam0,
-                       H0, C0, jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
+                       *terms0, jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
     # One more Newton step at the converged point (quadratic convergence: residual 1e-10 -> 1e-20),
     # so that equilibria reached along different paths (warm starts, a cold solve) agree to
-    # round-off rather than to the tolerance; kept only if it lowers the KKT residual.
-    g, c, C, H = problem.kkt_terms(s.z, s.lam, data)
-    n = s.z.shape[0]
+    # round-off rather than to the tolerance; kept only if it lowers the KKT residual.  (On
+    # success the last stage's KKT terms are those at (s.z, s.lam, data).)
+    g, c, C, H = s.g, s.c, s.jacobian, s.hessian
     step = -jnp.linalg.solve(jnp.block([[H, C.T], [C, jnp.zeros((3, 3), s.z.dtype)]]), jnp.concatenate([g, c]))
     z1, lam1 = s.z + step[:n], s.lam + step[n:]
     g1, c1, C1, H1 = problem.kkt_terms(z1, lam1, data)
