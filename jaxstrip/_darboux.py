@@ -40,7 +40,7 @@ import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
-from ._geometry import frame_matrix, rotation_log
+from ._geometry import frame_matrix, rotation_log, rotation_quaternion
 from ._lie import MAGNUS_NODES, compose, magnus6, se3_exp
 from ._scene import Discretisation, Model
 
@@ -88,15 +88,15 @@ def _vee_skew(R):
 def rotation_condition(R):
     """The rotational end condition of the frame mismatch R (a rotation by theta about n):
 
-        2 vee(skew(R)) / sqrt(1 + tr R) = 2 sin(theta / 2) n   (0 <= theta < pi),
+        2 q  =  2 vee(skew(R)) / sqrt(1 + tr R)  =  2 sin(theta / 2) n     (0 <= theta <= pi),
 
-    twice the vector part of R's unit quaternion.  It vanishes only at R = I, while vee(skew(R))
-    = sin(theta) n vanishes for a half turn too (the stability maps found solves converging on end
+    twice the vector part q of R's unit quaternion (``rotation_quaternion``, scalar part >= 0).
+    It vanishes only at R = I and has length 2 for every half turn, while vee(skew(R)) =
+    sin(theta) n vanishes for a half turn too (the stability maps found solves converging on end
     frames turned by pi).  Both have the same value and first derivative at R = I, so equilibria,
     multipliers (clamp moments), reactions, the second variation on the constraint manifold and
-    implicit derivatives are the same; only the Newton iterates far from the solution differ.
-    (At theta = pi it is discontinuous: the floor on 1 + tr R keeps it finite there.)"""
-    return 2.0 * _vee_skew(R) / jnp.sqrt(jnp.maximum(1.0 + jnp.trace(R), 1e-24))
+    implicit derivatives are the same; only the Newton iterates far from the solution differ."""
+    return 2.0 * rotation_quaternion(R)[1:]
 
 
 def across_axes(Fc, a):

@@ -9,6 +9,7 @@ __all__ = [
     "normalise",
     "rotation_matrix",
     "rotation_log",
+    "rotation_quaternion",
     "minimal_rotation",
     "clamp_frame",
     "frame_matrix",
@@ -52,21 +53,46 @@ def rotation_matrix(w):
     return jnp.eye(3) + a * K + b * (K @ K)
 
 
-def rotation_log(R):
-    """Rotation vector w with exp([w]_x) = R, for rotation angles below pi.
+def rotation_quaternion(R):
+    """Unit quaternion (w, x, y, z) of the rotation R (..., 3, 3), with w >= 0: R is the rotation
+    by theta = 2 atan2(|(x, y, z)|, w) in [0, pi] about (x, y, z).
 
-    Angles of exactly pi (a half-turn) have no unique log; callers that interpolate clamp poses
-    must split such turns (the continuation does).
+    Shepperd's method: the quaternion component of largest magnitude is taken from its square
+    (the largest of 4 w^2 = 1 + tr R, 4 x^2 = 1 + 2 R_00 - tr R, ...; they sum to 4, so it is at
+    least 1) and the other three from the off-diagonal entries divided by it.  The usual
+    w = sqrt(1 + tr R) / 2, (x, y, z) = vee(R - R^T) / (4 w) is 0 / 0 at a half turn, where rounding
+    makes the axis, and anything built from it, vanish."""
+    tr = jnp.trace(R, axis1=-2, axis2=-1)
+    R00, R11, R22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    pivots = jnp.stack([1.0 + tr, 1.0 + 2.0 * R00 - tr, 1.0 + 2.0 * R11 - tr, 1.0 + 2.0 * R22 - tr], -1)
+    k = jnp.argmax(pivots, axis=-1)
+    # The chosen pivot is >= 1: the floor only keeps the gradient of the square root finite.
+    r = jnp.sqrt(jnp.maximum(jnp.take_along_axis(pivots, k[..., None], -1)[..., 0], 1e-300))
+    a, b, c = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]  # 4 w (x, y, z)
+    e, f, g = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]  # 4 (xy, xz, yz)
+    rr = r * r
+    rows = jnp.stack([jnp.stack([rr, a, b, c], -1),  # row i: 4 q_i (w, x, y, z), with 4 q_i^2 = rr
+                      jnp.stack([a, rr, e, f], -1),
+                      jnp.stack([b, e, rr, g], -1),
+                      jnp.stack([c, f, g, rr], -1)], -2)
+    q = jnp.take_along_axis(rows, k[..., None, None], -2)[..., 0, :] / (2.0 * r[..., None])
+    return q * jnp.where(q[..., :1] >= 0.0, 1.0, -1.0)
+
+
+def rotation_log(R):
+    """Rotation vector w with exp([w]_x) = R, |w| = theta in [0, pi].
+
+    From the quaternion (``rotation_quaternion``), so it is accurate up to and at a half turn,
+    where the log is not unique (either of the two opposite vectors of length pi).
     """
-    c = jnp.clip(0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
-    vee = 0.5 * jnp.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
-    )
-    th = jnp.arccos(c)
-    small = th < 1e-6
-    s = jnp.where(small, 1.0, jnp.sin(th))
-    factor = jnp.where(small, 1.0 + th**2 / 6.0, th / s)
-    return factor[..., None] * vee
+    q = rotation_quaternion(R)
+    w, v = q[..., 0], q[..., 1:]
+    s2 = jnp.sum(v * v, axis=-1)
+    small = s2 < 1e-24
+    s = jnp.sqrt(jnp.where(small, 1.0, s2))
+    # 2 atan2(s, w) / s -> 2 / w as s -> 0 (then w ~ 1).
+    factor = jnp.where(small, 2.0 / w, 2.0 * jnp.arctan2(s, w) / s)
+    return factor[..., None] * v
 
 
 def minimal_rotation(a, b, v):

@@ -359,8 +359,7 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
     def body(s):
         h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
         final = h_try >= 1.0
-        # (The last stage at exactly the requested poses: the KKT terms it leaves are the solution's.)
-        d = jax.tree.map(lambda a, b: jnp.where(final, a, b), data, interpolate_data(data0, data, h_try))
+        d = interpolate_data(data0, data, h_try)  # exactly data in the last stage
         # Intermediate stages only have to stay on the branch (the branch check below measures
         # shapes to 0.1 L): 1e-4 is plenty and saves a Newton step per stage.
         gtol = jnp.where(final, tols.gradient, jnp.maximum(tols.loose_gradient, INTERMEDIATE_TOL))

@@ -607,13 +607,15 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
 
 def interpolate_data(a: SceneData, b: SceneData, h):
     """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
-    R(h) = exp(h log(R_b R_a^T)) R_a; the end force linearly."""
+    R(h) = exp(h log(R_b R_a^T)) R_a; the end force linearly.  At h >= 1 exactly b: the last stage
+    solves for the requested poses, not for their rounded interpolation."""
 
     p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
     p1, t1, e1 = interpolate_pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1, h)
     # The end force (load control) linearly; its line's direction is the target's throughout.
     f1 = b.f1 if a.f1 is None or b.f1 is None else (1 - h) * a.f1 + h * b.f1
-    return SceneData(b.wbar, b.kg0, p0, t0, e0, p1, t1, e1, f1, b.a1)
+    d = SceneData(b.wbar, b.kg0, p0, t0, e0, p1, t1, e1, f1, b.a1)
+    return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 
 
 class _Cont(NamedTuple):
