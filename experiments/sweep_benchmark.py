@@ -4,8 +4,11 @@
 
 For the planar and the spatial example: COUNT widths (b/L from 0.02 to 0.2), solved
 
-  sweep        js.sweep(scene, width=widths): one compiled, vmapped program (warm: a second batch
-               of the same size with other widths)
+  sweep        js.sweep(scene, width=widths): one compiled program (warm: a second batch of the
+               same size with other widths)
+  sweep (cont.) js.sweep(scene, width=widths, continuation=True): each member started from the
+               previous width's equilibrium, inside one compiled scan (full-model examples only:
+               continuation runs the full model, the planar sweep does not need it)
   loop         a Python loop of compiled js.solve calls from the default start
   loop (cont.) the same loop, each solve started from the previous width's equilibrium (init=)
 
@@ -50,6 +53,11 @@ def main(argv=None):
         t = time.perf_counter()
         js.sweep(scene, width=widths * 1.001).energy.block_until_ready()  # compile
         print(f"{name}: first sweep (compile and run) {time.perf_counter() - t:.1f} s", flush=True)
+        continued = name != "planar"
+        if continued:
+            t = time.perf_counter()
+            js.sweep(scene, width=widths * 1.001, continuation=True).energy.block_until_ready()
+            print(f"{name}: first continued sweep (compile and run) {time.perf_counter() - t:.1f} s", flush=True)
         js.solve(scene)
         js.solve(scene, init=js.solve(with_width(scene, widths[0])))
 
@@ -73,23 +81,40 @@ def main(argv=None):
                 cont.append(prev)
             return cont
 
+        def run_sweep_continued():
+            sol = js.sweep(scene, width=widths, continuation=True)
+            jax.block_until_ready(sol.energy)
+            return sol
+
         t_sweep, sol = timed(run_sweep)
         ok = np.asarray(sol.converged)
+        t_swc, swc = timed(run_sweep_continued) if continued else (float("nan"), None)
         t_loop, loop = timed(lambda: [js.solve(with_width(scene, w), throw=False) for w in widths])
         t_cont, cont = timed(run_continued)
         dE = max(abs(float(sol.energy[i]) / float(loop[i].energy) - 1) for i in range(len(widths)) if ok[i] and loop[i].converged)
+        if continued:  # the continued sweep against the continued loop (the same starts)
+            okc = np.asarray(swc.converged)
+            dEc = max(abs(float(swc.energy[i]) / float(cont[i].energy) - 1) for i in range(len(widths))
+                      if okc[i] and cont[i].converged)
+            print(f"{name}: continued sweep converged {int(okc.sum())}, iterations max "
+                  f"{int(np.max(swc.stats['iterations']))}, median {float(np.median(swc.stats['iterations'])):.0f}; "
+                  f"energy against the continued loop {dEc:.1e}", flush=True)
         drivers = sorted(set(np.atleast_1d(sol.stats["driver"]).tolist()))
         print(f"{name}: sweep formulation {sol.stats['formulation']}, drivers {drivers}; loop formulation "
               f"{loop[0].stats['formulation']}; sweep iterations max {int(np.max(sol.stats['iterations']))}, "
               f"loop {max(int(s.stats['iterations']) for s in loop)}, continued {max(int(s.stats['iterations']) for s in cont)}",
               flush=True)
+        swc_cells = (f"{t_swc:.2f} | {args.count / t_swc:.1f} | {t_loop / t_swc:.2f} | {t_cont / t_swc:.2f}"
+                     if continued else "— | — | — | —")
         rows.append(f"| {name} | {args.count} | {int(ok.sum())} | {t_sweep:.2f} | {args.count / t_sweep:.1f} | "
                     f"{t_loop:.2f} | {args.count / t_loop:.1f} | {t_cont:.2f} | {args.count / t_cont:.1f} | "
-                    f"{t_loop / t_sweep:.2f} | {t_cont / t_sweep:.2f} | {dE:.1e} |")
+                    f"{t_loop / t_sweep:.2f} | {t_cont / t_sweep:.2f} | {swc_cells} | {dE:.1e} |")
         print(rows[-1], flush=True)
     header = ["| example | widths | sweep converged | sweep (s) | sweep solves/s | loop (s) | loop solves/s | "
-              "loop, continued (s) | continued solves/s | sweep / loop | sweep / continued | max rel. energy difference |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "loop, continued (s) | continued solves/s | sweep / loop | sweep / continued | "
+              "continued sweep (s) | continued sweep solves/s | continued sweep / loop | continued sweep / continued loop | "
+              "max rel. energy difference |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + rows))
     return 0
 

@@ -17,6 +17,7 @@ give, and ``stats["driver"]`` says per member which driver produced it.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -134,6 +135,59 @@ def _vmapped_planar(in_axes, disc, sequential=False):
     return problem, fn
 
 
+@functools.lru_cache(maxsize=None)
+def _continued(in_axes, method, constraints, model, disc):
+    """The jitted continuation sweep: ``run(batched, tol, first)`` solves the members of the
+    batched scene in order inside one ``jax.lax.scan``, each from the last converged member's
+    equilibrium (``first``: a converged Solution of the same model to start from); a member that
+    fails leaves the start of the next one unchanged.  Cached like ``_vmapped``."""
+
+    def run(batched, tol, first):
+        leaves, tree = jax.tree_util.tree_flatten(batched)
+        axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+
+        def body(prev, mapped):
+            it = iter(mapped)
+            scene = jax.tree_util.tree_unflatten(tree, [next(it) if ax == 0 else x for x, ax in zip(leaves, axes)])
+            sol = solve(scene, method, init=prev, model=model, discretisation=disc, constraints=constraints,
+                        tol=tol, throw=False)
+            ok = jnp.all(jnp.asarray(sol.result) == 0)
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), sol, prev), sol
+
+        return jax.lax.scan(body, first, [x for x, ax in zip(leaves, axes) if ax == 0])[1]
+
+    fn = jax.jit(run)
+    _BUILT.append(fn)
+    return fn
+
+
+def _continued_sweep(members, batched, in_axes, method, constraints, model, disc, tol):
+    """Sweep by continuation (``sweep(..., continuation=True)``): the first members on the host
+    from the default start until one converges, the rest in the compiled scan (``_continued``)."""
+    kw = dict(method=method, model=model, discretisation=disc, constraints=constraints, tol=tol, throw=False)
+    head = []
+    for scene in members:
+        # (Without the host-side wall time, which a solve inside the scan does not have.)
+        sol = solve(scene, **kw)
+        head.append(dataclasses.replace(sol, diagnostics={k: v for k, v in sol.diagnostics.items()
+                                                          if k != "solve_time_s"}))
+        if sol.converged:
+            break
+    rest = len(members) - len(head)
+    if rest == 0 or not head[-1].converged:
+        return _stack(head + [solve(sc, **kw) for sc in members[len(head):]])
+    leaves, tree = jax.tree_util.tree_flatten(batched)
+    axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+    tail = jax.tree_util.tree_unflatten(tree, [x[len(head):] if ax == 0 else x for x, ax in zip(leaves, axes)])
+    scanned = _continued(in_axes, method, constraints, model, disc)(tail, jnp.asarray(tol, float), head[-1])
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), _stack(head), scanned)
+
+
+def _stack(solutions):
+    """One batched Solution from Solutions of the same model (the leaves stacked)."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *solutions)
+
+
 def _planar_sweep(members, batched, in_axes, disc, tol, sequential):
     """Sweep of planar members (see the module docstring): the batched planar solver, then
     ``js.solve`` on the host for the members it does not accept."""
@@ -164,7 +218,7 @@ _BUILT: list = []
 
 def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
           discretisation: Discretisation | None = None, constraints: str = "augmented_lagrangian",
-          tol=1e-10, devices=None, **fields) -> Solution:
+          tol=1e-10, devices=None, continuation: bool = False, **fields) -> Solution:
     """Solve ``scene`` for a batch of values of one or more of its fields, in one compiled
     program.
 
@@ -194,6 +248,17 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     On one CPU device the members are solved one after another inside the compiled program
     (``jax.lax.map``), elsewhere vmapped; ``_batched_program`` says why (measurements, and a
     deadlock of jaxlib's batched LAPACK kernels under vmap on a CPU).
+
+    ``continuation=True``: the members are solved in the order given, each from the previous
+    converged member's equilibrium (what a loop of ``js.solve(member, init=previous)`` or
+    ``js.path`` does), one after another inside one compiled ``jax.lax.scan`` on the default
+    device (``devices`` is ignored).  Order the members so that neighbours are close (a monotone
+    sweep): each solve then travels only the step between them, a few Newton iterations instead
+    of the whole continuation from the start state.  A member that fails does not move the start
+    of the next one.  Members follow one branch of equilibria, which may differ from the one the
+    default start reaches (as with ``js.path``).  The full model solves every member (the planar
+    reduction's own solver is not continued: a planar sweep with ``continuation=True`` runs
+    ``Model()`` unless ``model`` says otherwise).
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
@@ -222,6 +287,12 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         raise InvalidSceneError("sweep got an empty batch")
     members = _validate_members(scene, arrays, m)
     batched, in_axes = _batched_scene(scene, {k: jnp.asarray(a) for k, a in arrays.items()})
+    if continuation:
+        if model is not None and model.formulation == "planar":
+            raise InvalidSceneError("continuation=True solves the members with the full model (the planar reduction's "
+                                    "own solver is not continued); drop model= or continuation=True")
+        return _continued_sweep(members, batched, in_axes, method, constraints, model or Model(),
+                                discretisation or Discretisation(), tol)
     # The model js.solve would choose for each member: the planar reduction for planar scenes with
     # the default model and method (decided on the host, as js.solve does).
     # (Width and material do not change planarity (is_planar does not read them): then the base

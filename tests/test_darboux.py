@@ -212,7 +212,9 @@ def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     if loaded:
         scene = dataclasses.replace(scene, end_force=np.array([0.4, -0.3, 0.2]))
     data = scene_data(scene)
-    P = make_darboux_problem(js.Discretisation(12), js.Model(clamp_ruling=clamp_ruling), loaded=loaded)
+    # 9 control values (4 knot spans, 16 steps): the prefix sums span several steps, and the
+    # autodiff reference through the integrator compiles in half the time of 12.
+    P = make_darboux_problem(js.Discretisation(9), js.Model(clamp_ruling=clamp_ruling), loaded=loaded)
     rng = np.random.default_rng(5)
     z = jnp.asarray(np.concatenate([0.6 + 0.3 * rng.standard_normal(P.n), 0.1 * rng.standard_normal(P.n_free - P.n)]))
     lam = jnp.asarray(rng.standard_normal(P.n_constraints))
@@ -249,3 +251,31 @@ def test_fixed_clamp_rulings():
     assert 3.125 < E < 3.125 * 1.1, E
     f = sol.fields(11)
     assert abs(float(f["d0"][0])) < 1e-12 and abs(float(f["d0"][-1])) < 1e-12
+
+
+def test_three_quarter_twist_from_the_default_start_is_the_path_equilibrium():
+    """A twist by 3 pi / 4 (end pulled in by 0.3 L; a cell of the stability map): from the default
+    start the solve converges on the end clamp (end frame within 1e-9 rad), on the equilibrium
+    that a quasi-static path reaches by twisting the end in steps of pi / 8 from an untwisted
+    strip.  Before the quaternion end condition it converged on a strip whose end frame was
+    turned by pi against the clamp (vee(skew(R)) = 0 for a half turn), caught only by the
+    independent end check."""
+    strip = examples.spatial().strip
+    L = float(strip.length)
+    start = js.Clamp([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+
+    def end(a):
+        return js.Clamp([0.7 * L, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, math.cos(a), math.sin(a)])
+
+    sol = js.solve(js.Scene(strip, start, end(0.75 * math.pi)), model=js.Model())
+    assert sol.converged and float(sol.stats["end_pose_error"]) < 1e-9
+    p = js.path(js.Scene(strip, start, end(0.0)), [end(k * math.pi / 8) for k in range(1, 7)], model=js.Model())
+    assert p.completed
+    ref = p.solutions[-1]
+    B = float(np.asarray(strip.bending_stiffness))
+    assert abs(float(sol.energy) - float(ref.energy)) <= 1e-9 * float(ref.energy)
+    assert float(sol.energy) > 0.5 * B / L  # twisted, not the untwisted arc it starts from
+    _, xa, da = sol.sample(51)
+    _, xb, db = ref.sample(51)
+    assert np.max(np.abs(xa - xb)) < 1e-6 * L and np.max(np.abs(da - db)) < 1e-6
+    assert bool(sol.stats["stable"]) and bool(ref.stats["stable"])

@@ -113,9 +113,12 @@ def test_energy_derivative_is_the_reaction(solved):
     np.testing.assert_allclose(g[15], E * 2 * nu**2 / (1 - nu**2), rtol=1e-9)
 
 
-def test_reverse_mode_batched_equals_forward(solved):
-    """jax.grad under jax.vmap and jax.jit equals the forward-mode row, member by member."""
-    name, base, sol = solved
+def test_reverse_mode_batched_equals_forward():
+    """jax.grad under jax.vmap and jax.jit equals the forward-mode row, member by member.  (Reverse
+    mode transposes the same linear rule whose forward mode the central differences check on
+    all three examples; one example here, as each example costs a compilation of about a minute.)"""
+    base = _as_arrays(examples.spatial())
+    sol = js.solve(base)
     thetas = jnp.zeros((2, N_THETA)).at[1, 12].set(-0.05).at[1, 0].set(-0.002)
     G = np.asarray(energy_gradients(thetas, base, sol))
     for i in range(2):

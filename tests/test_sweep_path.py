@@ -171,6 +171,37 @@ def test_failed_member_does_not_poison_the_others():
         sol[2].sample(5)
 
 
+def test_sweep_by_continuation_equals_a_loop_of_warm_started_solves():
+    """continuation=True: member i starts from the last converged member's equilibrium, as a loop
+    of js.solve(member, init=previous) does; member by member the same energies, reactions and
+    iterations.  On the curved band 0.3 L fails (as from the default start, above); the member
+    after it starts from the member before it.  A second batch of the same size reuses the
+    compiled scan."""
+    scene = examples.curved()
+    L = float(scene.strip.length)
+    widths = np.array([0.1, 0.12, 0.3, 0.14]) * L
+    sol = js.sweep(scene, width=widths, continuation=True)
+    assert np.asarray(sol.converged).tolist() == [True, True, False, True], sol.reason
+    prev = None
+    for i, w in enumerate(widths):
+        one = js.solve(_with_width(scene, w), init=prev, model=js.Model(), throw=False)
+        assert one.converged == bool(sol.converged[i])
+        if not one.converged:
+            continue  # the loop keeps its start too
+        prev, m = one, sol[i]
+        np.testing.assert_allclose(float(m.energy), float(one.energy), rtol=1e-12)
+        F = np.asarray(one.reactions.end.force)
+        np.testing.assert_allclose(np.asarray(m.reactions.end.force), F, rtol=0, atol=1e-9 * np.abs(F).max())
+        assert int(m.stats["iterations"]) == int(one.stats["iterations"])
+        if i:  # a continued member travels only the step from its neighbour
+            assert int(m.stats["iterations"]) < int(sol[0].stats["iterations"])
+    assert np.all(np.isfinite(np.asarray(sol[3].control[0])))
+    before = _compilations()
+    again = js.sweep(scene, width=widths * 1.01, continuation=True)
+    assert np.asarray(again.converged).tolist() == [True, True, False, True]
+    assert _compilations() == before, "a new batch of the same shape recompiled"
+
+
 def test_sweep_rejects_bad_input():
     scene = examples.planar()
     with pytest.raises(js.InvalidSceneError, match="cannot sweep colour"):
@@ -181,6 +212,8 @@ def test_sweep_rejects_bad_input():
         js.sweep(scene, width=[0.1, 0.2], thickness=[1e-4])
     with pytest.raises(js.InvalidSceneError, match=r"end_position must have shape \(m, 3\)"):
         js.sweep(scene, end_position=[0.1, 0.2, 0.3])
+    with pytest.raises(js.InvalidSceneError, match="continuation=True solves the members with the full model"):
+        js.sweep(scene, width=[0.1, 0.2], continuation=True, model=js.Model(formulation="planar"))
 
 
 @pytest.mark.slow
