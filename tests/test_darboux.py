@@ -197,8 +197,10 @@ def test_darboux_derivatives_match_finite_differences():
         assert np.max(np.abs(fd_C - C[:, j])) < 1e-7 * max(1.0, np.max(np.abs(C[:, j])))
 
 
+# (Fixed rulings and load control, a compilation of the autodiff reference each, in the slow set:
+# the default run keeps the free clamped case, which has every term but the load potential's.)
 @pytest.mark.parametrize("clamp_ruling,loaded", [("free", False), pytest.param("fixed", False, marks=pytest.mark.slow),
-                                                  ("free", True)])
+                                                  pytest.param("free", True, marks=pytest.mark.slow)])
 def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     """The solver's Hessian of the Lagrangian (end conditions assembled from per-step blocks and
     prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the whole
@@ -235,6 +237,7 @@ def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     assert np.max(np.abs(c2 - c)) < 1e-14
 
 
+@pytest.mark.slow  # two compilations of the full model with fixed rulings (about a minute)
 def test_fixed_clamp_rulings():
     """clamp_ruling="fixed" (d0 = 0 at the clamps): the planar example is unchanged (planar
     states have d0 = 0), and on a helix, pinning the rulings can only stiffen the strip: its

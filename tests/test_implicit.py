@@ -55,7 +55,9 @@ def _as_arrays(scene):
     return jax.tree_util.tree_map(jnp.asarray, scene)
 
 
-@pytest.fixture(scope="module", params=["planar", "spatial", "curved"])
+# The planar example (a planar solution warm-starting the full model under jacfwd: its own
+# compilations, about two minutes) in the slow set.
+@pytest.fixture(scope="module", params=[pytest.param("planar", marks=pytest.mark.slow), "spatial", "curved"])
 def solved(request):
     base = _as_arrays(examples.EXAMPLES[request.param]())
     return request.param, base, js.solve(base)

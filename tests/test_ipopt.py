@@ -54,6 +54,7 @@ def test_darboux_ipopt_matches_exact_elastica(planar_scene, elastica):
     assert st["clamp_closure"] < 1e-9
 
 
+@pytest.mark.slow  # the local formulation's IPOPT programs, two variants (about two minutes)
 def test_local_ipopt_exact_and_penalty_match_exact_elastica(planar_scene, elastica):
     """Both of the paper-style variants (isometry as equality constraints, and as one fixed
     penalty weight) reach the exact elastica; the penalty's error shrinks like 1 / weight."""
