@@ -1,7 +1,7 @@
 """Command line.
 
     jaxstrip solve SCENE.toml --out RESULT.json [--plot FIG.png] [--method newton|lbfgs|ipopt]
-    jaxstrip sweep SCENE.toml --width START:STOP:COUNT --out SWEEP.csv [--plot FIG.png]
+    jaxstrip sweep SCENE.toml --width START:STOP:COUNT --out SWEEP.csv [--plot FIG.png] [--continuation]
     jaxstrip path SCENE.toml --end-position X Y Z [--end-rotation RX RY RZ] --steps N
                   --out PATH.json [--animate OUT.gif]
     jaxstrip examples [--out DIR]
@@ -108,6 +108,9 @@ def _parser():
                    help="widths (scene units): COUNT values from START to STOP inclusive")
     w.add_argument("--out", required=True, metavar="SWEEP.csv", help="table to write (.csv or .json)")
     w.add_argument("--plot", metavar="FIG.png", help="also plot energy and end force against width")
+    w.add_argument("--continuation", action="store_true",
+                   help="solve the widths in order, each from the previous width's equilibrium (full model; "
+                   "fewer iterations per member, one branch followed)")
 
     q = sub.add_parser("path", help="follow the end clamp along a straight path of poses (assembly)",
                        description="Move the end clamp of SCENE.toml in STEPS steps to a new position "
@@ -296,7 +299,7 @@ def _sweep(args) -> int:
         return status
     widths = np.linspace(a, b, n)
     try:
-        sol = sweep(scene, width=widths, **options)
+        sol = sweep(scene, width=widths, continuation=args.continuation, **options)
     except InvalidSceneError as e:
         return _bad(e)
     conv = np.asarray(sol.converged)

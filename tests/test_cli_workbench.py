@@ -36,6 +36,26 @@ def test_sweep_command_writes_a_table_and_a_plot(tmp_path, capsys):
     assert Image.open(fig).size[0] > 100
 
 
+def test_sweep_command_passes_continuation(tmp_path, capsys, monkeypatch):
+    """--continuation reaches js.sweep (its solves are tested in tests/test_sweep_path.py)."""
+    import jaxstrip._sweep as sweep_module
+
+    seen = {}
+    real = sweep_module.sweep
+
+    def spy(scene, **kw):
+        seen.update(kw)
+        kw["continuation"] = False  # the planar reduction's batch: no full-model compilation here
+        return real(scene, **kw)
+
+    monkeypatch.setattr(sweep_module, "sweep", spy)
+    scene = _planar_toml(tmp_path)
+    out = tmp_path / "w.csv"
+    for flag, want in (([], False), (["--continuation"], True)):
+        assert main(["sweep", str(scene), "--width", "0.05:0.2:2", "--out", str(out), *flag]) == 0, capsys.readouterr().err
+        assert seen["continuation"] is want
+
+
 @pytest.mark.parametrize("argv, fragment", [
     (["--width", "0.1:0.2"], "START:STOP:COUNT"),
     (["--width", "0.1:0.2:x"], "integer count"),
