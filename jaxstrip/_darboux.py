@@ -81,10 +81,6 @@ for _i, (_r, _c) in enumerate(((2, 1), (0, 2), (1, 0))):
     _SE3_GENERATORS[3 + _i, _i, 3] = 1.0
 
 
-def _vee_skew(R):
-    return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-
-
 def rotation_condition(R):
     """The rotational end condition of the frame mismatch R (a rotation by theta about n):
 

@@ -266,11 +266,10 @@ class _Corrector(NamedTuple):
     failed: jax.Array
 
 
-def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps, terms=None):
+def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps):
     """Newton on the KKT conditions (M z + C^T lam = 0, c = 0) with backtracking on the residual
     |g|^2 + |c|^2; converged when |g| <= gtol max(1, Xi) and |c| <= ctol (the general driver's
-    test).  ``terms``: ``problem.kkt_terms`` at (z, lam, data) when the caller has them.  Returns
-    the final _Corrector, which carries the KKT terms at its point.
+    test).  Returns the final _Corrector, which carries the KKT terms at its point.
 
     Every trial point of the line search is evaluated with its Hessian: nearly every trial is
     accepted (full steps near a solution), and then the next iteration, the tangent predictor of
@@ -315,7 +314,7 @@ def _correct(problem: PlanarProblem, z, lam, data, gtol, ctol, max_steps, terms=
         return _Corrector(keep(z_new, s.z), keep(lam_new, s.lam), keep(g, s.g), keep(c, s.c), keep(C, s.jacobian),
                           keep(H, s.hessian), s.steps + 1, ok & converged(z_new, g, c), ~ok)
 
-    g, c, C, H = problem.kkt_terms(z, lam, data) if terms is None else terms
+    g, c, C, H = problem.kkt_terms(z, lam, data)
     return jax.lax.while_loop(cond, body, _Corrector(z, lam, g, c, C, H, jnp.asarray(0), converged(z, g, c),
                                                      jnp.asarray(False)))
 

@@ -70,6 +70,19 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
     return batched, in_axes
 
 
+def _flatten(batched, in_axes):
+    """(leaves, treedef, axes) of a batched scene: axes[i] is 0 where leaf i carries the batch."""
+    leaves, tree = jax.tree_util.tree_flatten(batched)
+    return leaves, tree, jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+
+
+def _member(leaves, tree, axes, mapped):
+    """The scene with the batched leaves replaced, in order, by ``mapped`` (one member's values,
+    or a slice of the batch)."""
+    it = iter(mapped)
+    return jax.tree_util.tree_unflatten(tree, [next(it) if ax == 0 else x for x, ax in zip(leaves, axes)])
+
+
 def _batched_program(member, in_axes, sequential: bool):
     """``member(scene, tol)`` over a batched scene (leaves with ``in_axes`` 0 carry the batch),
     jitted: ``jax.vmap`` (``sequential`` False), or ``jax.lax.map``, one member after another
@@ -90,15 +103,9 @@ def _batched_program(member, in_axes, sequential: bool):
         return jax.jit(jax.vmap(member, in_axes=(in_axes, None)))
 
     def run(batched, tol):
-        leaves, tree = jax.tree_util.tree_flatten(batched)
-        axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
-
-        def body(mapped):
-            it = iter(mapped)
-            return member(jax.tree_util.tree_unflatten(tree, [next(it) if ax == 0 else x for x, ax in zip(leaves, axes)]),
-                          tol)
-
-        return jax.lax.map(body, [x for x, ax in zip(leaves, axes) if ax == 0])
+        leaves, tree, axes = _flatten(batched, in_axes)
+        return jax.lax.map(lambda mapped: member(_member(leaves, tree, axes, mapped), tol),
+                           [x for x, ax in zip(leaves, axes) if ax == 0])
 
     return jax.jit(run)
 
@@ -143,13 +150,10 @@ def _continued(in_axes, method, constraints, model, disc):
     fails leaves the start of the next one unchanged.  Cached like ``_vmapped``."""
 
     def run(batched, tol, first):
-        leaves, tree = jax.tree_util.tree_flatten(batched)
-        axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+        leaves, tree, axes = _flatten(batched, in_axes)
 
         def body(prev, mapped):
-            it = iter(mapped)
-            scene = jax.tree_util.tree_unflatten(tree, [next(it) if ax == 0 else x for x, ax in zip(leaves, axes)])
-            sol = solve(scene, method, init=prev, model=model, discretisation=disc, constraints=constraints,
+            sol = solve(_member(leaves, tree, axes, mapped), method, init=prev, model=model, discretisation=disc, constraints=constraints,
                         tol=tol, throw=False)
             ok = jnp.all(jnp.asarray(sol.result) == 0)
             return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), sol, prev), sol
@@ -176,9 +180,8 @@ def _continued_sweep(members, batched, in_axes, method, constraints, model, disc
     rest = len(members) - len(head)
     if rest == 0 or not head[-1].converged:
         return _stack(head + [solve(sc, **kw) for sc in members[len(head):]])
-    leaves, tree = jax.tree_util.tree_flatten(batched)
-    axes = jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
-    tail = jax.tree_util.tree_unflatten(tree, [x[len(head):] if ax == 0 else x for x, ax in zip(leaves, axes)])
+    leaves, tree, axes = _flatten(batched, in_axes)
+    tail = _member(leaves, tree, axes, [x[len(head):] for x, ax in zip(leaves, axes) if ax == 0])
     scanned = _continued(in_axes, method, constraints, model, disc)(tail, jnp.asarray(tol, float), head[-1])
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), _stack(head), scanned)
 

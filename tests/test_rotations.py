@@ -8,8 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxstrip._darboux import _vee_skew, rotation_condition
+from jaxstrip._darboux import rotation_condition
 from jaxstrip._geometry import rotation_log, rotation_matrix, rotation_quaternion
+
+
+def _vee_skew(R):
+    """The rotational end condition before session 7: vee(skew(R)) = sin(theta) n."""
+    return 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
 
 
 def _rodrigues(axis, angle):
