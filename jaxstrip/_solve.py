@@ -138,8 +138,10 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
 
 def _end_pose_error(problem, F_end, x_end, data):
     """How far the sampled end is from the end clamp: position (units L; across the force line
-    under load control) and the angle of the frame mismatch (rad, not its sine: the rotational end
-    conditions vee(skew(R)) = 0 also hold for a frame turned by pi)."""
+    under load control) and the angle of the frame mismatch (rad).  Independent of the end
+    conditions: it measures the sampled pose with its own integration (the planar reduction's
+    sin(theta_1 - theta_end) = 0 also holds for an end tangent turned by pi; the full model's
+    conditions, vee(skew(R)) = 0 before session 7, did so for any frame turned by pi)."""
     d = x_end - data.p1
     if getattr(problem, "loaded", False):
         d = d - jnp.dot(d, data.a1) * data.a1
@@ -188,7 +190,8 @@ def closure_tolerance(ctol):
     1e-6 (L or rad).  The end conditions themselves are met to ctol; the independent measure
     differs from them by integration error (up to 3e-8 in the full model, whose sampling
     integrates to arbitrary s with its own steps; 1e-15 in the planar reduction) unless the
-    quadrature is too coarse for the curvature or the end frame is turned by pi."""
+    quadrature is too coarse for the curvature or (planar reduction) the end tangent is turned by
+    pi."""
     return jnp.maximum(1e-6, 100.0 * jnp.asarray(ctol, float))
 
 
