@@ -178,17 +178,17 @@ def _continued_sweep(members, batched, in_axes, method, constraints, model, disc
         if sol.converged:
             break
     rest = len(members) - len(head)
-    if rest == 0 or not head[-1].converged:
-        return _stack(head + [solve(sc, **kw) for sc in members[len(head):]])
+    if rest == 0:  # every member solved on the host (the last one converged, or none did)
+        return _stack(head)
     leaves, tree, axes = _flatten(batched, in_axes)
     tail = _member(leaves, tree, axes, [x[len(head):] for x, ax in zip(leaves, axes) if ax == 0])
     scanned = _continued(in_axes, method, constraints, model, disc)(tail, jnp.asarray(tol, float), head[-1])
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)]), _stack(head), scanned)
 
 
-def _stack(solutions):
-    """One batched Solution from Solutions of the same model (the leaves stacked)."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *solutions)
+def _stack(trees):
+    """One batched pytree (a Solution, ...) from pytrees of the same structure (leaves stacked)."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
 
 def _planar_sweep(members, batched, in_axes, disc, tol, sequential):
@@ -209,7 +209,7 @@ def _planar_sweep(members, batched, in_axes, disc, tol, sequential):
         keys = diag.keys()
         rows = [(s.control, s.multipliers, s.penalty, s.result, s.energy, s.reactions,
                  {k: s.diagnostics[k] for k in keys}, s.hessian, s.constraint_jacobian) for s in again]
-        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *rows)
+        stacked = _stack(rows)
         idx = jnp.asarray(refused)
         out[1:] = jax.tree_util.tree_map(lambda b, r: b.at[idx].set(r.astype(b.dtype)), out[1:], list(stacked))
     return Solution(*out[:8], _Meta(problem, "newton", "augmented_lagrangian", driver=tuple(drivers)), *out[8:])
