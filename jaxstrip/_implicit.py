@@ -75,13 +75,14 @@ def _zero_tangent(x):
 
 @functools.lru_cache(maxsize=None)
 def equilibrium(problem, opts: SolverOptions):
-    """``f(data, z0, lam0, data0, tols, first_step) -> (Stage, steps, stages)``: the solver's
-    final stage, differentiable in ``data`` by the implicit function theorem.  The start values
-    (z0, lam0, data0, first_step) and the tolerances carry no derivative."""
+    """``f(data, z0, lam0, data0, tols, first_step, start=None) -> (Stage, steps, stages)``: the
+    solver's final stage, differentiable in ``data`` by the implicit function theorem.  The start
+    values (z0, lam0, data0, first_step, ``start``: see ``run_solver``) and the tolerances carry
+    no derivative."""
 
     @jax.custom_jvp
-    def solve(data, z0, lam0, data0, tols, first_step):
-        return run_solver(problem, opts, z0, lam0, data0, data, tols, first_step)
+    def solve(data, z0, lam0, data0, tols, first_step, start=None):
+        return run_solver(problem, opts, z0, lam0, data0, data, tols, first_step, start)
 
     @solve.defjvp
     def solve_jvp(primals, tangents):

@@ -224,10 +224,10 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
 def _compiled(problem: Problem, opts: SolverOptions):
     """The jitted solve for one discretisation, model and method (cached)."""
 
-    def run(z0, lam0, data0, data, tols, first_step, bending_stiffness, length):
+    def run(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
         # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
-        stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step)
+        stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
         return _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, stage.hessian,
                        stage.jacobian, steps, stages, bending_stiffness, length, closure_tolerance(tols.constraint))
 
@@ -358,10 +358,12 @@ def _warm_start(problem, scene, init, data, L):
         # Intrinsic unknowns: the old dimensionless shape, placed at the new start.  Under load
         # control the end force starts at init's end reaction (init is an equilibrium under
         # it, on the line along the new force) and is ramped to the new one.
+        # The width and reference curvature start at init's as well (the continuation ramps
+        # them with the poses), so that init is an equilibrium of data0 exactly.
         control = init.control
-        f_start = init.reactions.end.force * L**2 / scene.strip.bending_stiffness
-        data0 = dataclasses.replace(data, p0=shift, t0=old.t0, e0=old.e0, p1=shift + old.p1, t1=old.t1,
-                                    e1=old.e1, f1=f_start)
+        f_start = init.reactions.end.force * init.scene.strip.length**2 / init.scene.strip.bending_stiffness
+        data0 = dataclasses.replace(data, wbar=old.wbar, kg0=old.kg0, p0=shift, t0=old.t0, e0=old.e0,
+                                    p1=shift + old.p1, t1=old.t1, e1=old.e1, f1=f_start)
     else:
         G0, E, d0 = init.control
         control = (shift[None] + ratio * G0, E, d0)
@@ -373,6 +375,22 @@ def _warm_start(problem, scene, init, data, L):
     carry = not from_planar and init.meta.problem.n_constraints == problem.n_constraints
     lam0 = init.multipliers if carry else jnp.zeros(problem.n_constraints)
     return problem.compress(control, data0), lam0, data0
+
+
+def _exact_start(problem, opts: SolverOptions, init: Solution):
+    """``run_solver``'s ``start`` for a warm start from ``init``: (converged, Hessian, Jacobian)
+    when init's end point is an equilibrium of the start poses of this very problem with the
+    same solver (so its Hessian is the one the first stage would evaluate again), else None.
+    The Darboux formulation only: its unknowns are intrinsic, so init's Hessian and Jacobian do
+    not change when the warm start places the old shape at the new start position."""
+    same = (isinstance(problem, DarbouxProblem) and init.meta.problem is problem
+            and init.meta.method == opts.method == "newton"
+            and init.meta.constraints == opts.constraints == "augmented_lagrangian"
+            and not opts.stationary and init.hessian is not None and init.constraint_jacobian is not None)
+    if not same:
+        return None
+    exact = jnp.all(jnp.asarray(init.result) == 0)
+    return exact, init.hessian, init.constraint_jacobian
 
 
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
@@ -520,6 +538,7 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         sol = _solve_planar(scene, problem, init, tol, data, L)
         if sol is not None:
             return sol
+    start = None
     if init is None:
         z0, data0 = _default_start(problem)(data)
         lam0 = jnp.zeros(problem.n_constraints)
@@ -527,12 +546,13 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     else:
         z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
         first_step = 1.0
+        start = _exact_start(problem, opts, init)
     tols = _tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()
     control, lam, mu, result, energy, reactions, diag, H, C = _compiled(problem, opts)(
         z0, lam0, data0, data, tols, jnp.asarray(first_step, float),
-        scene.strip.bending_stiffness, L)
+        scene.strip.bending_stiffness, L, start)
     if not traced:
         jax.block_until_ready(energy)
         diag = dict(diag, solve_time_s=time.perf_counter() - t_start)

@@ -351,83 +351,85 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         cmax = jnp.max(jnp.abs(c))
         done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
         factor, delta = factorise(H, jnp.asarray(problem.groups))
-        CM = C * m[:, None]
-        dz, dnu = kkt_solve(factor, C, m, g, c)
-        # (H + mu C^T M C) dz + C^T M dnu = -grad Phi with C dz = -c is the Newton step on the
-        # KKT conditions with the new multipliers lam + dnu (the mu terms cancel).
-        lam_new = lam + dnu
 
-        # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
-        at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
+        def step(_):
+            # The Newton step with its line search (skipped at a converged point: its
+            # derivatives above are still needed, for the test and as the stage's Hessian).
+            CM = C * m[:, None]
+            dz, dnu = kkt_solve(factor, C, m, g, c)
+            # (H + mu C^T M C) dz + C^T M dnu = -grad Phi with C dz = -c is the Newton step on the
+            # KKT conditions with the new multipliers lam + dnu (the mu terms cancel).
+            lam_new = lam + dnu
 
-        def curvature_step(_):
-            v = saddle_direction(at_saddle, H)  # (under vmap: decomposed only if a member is at a saddle)
-            v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
-            fp, fm = phi(z + v, lam), phi(z - v, lam)
-            return jnp.where(fm < fp, -v, v)
+            # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
+            at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
 
-        dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
-        lam_new = jnp.where(at_saddle, lam, lam_new)
-        # Dual safeguard: a multiplier step far larger than the multipliers themselves comes from a
-        # nearly rank-deficient constraint Jacobian (flat states) and would make the merit function
-        # unbounded; take the primal Newton step with the current multipliers instead.
-        nu0 = lam + mu * c
-        wild = jnp.max(jnp.abs(dnu)) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0)))
-        wild = wild & problem.dual_safeguard
-        # (once the primal problem is solved, the first-order update lam + mu c still applies).
-        primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
-        lam_new = jnp.where(wild, jnp.where(primal_done, nu0, lam), lam_new)
-        dz = jnp.where(wild & ~at_saddle, -solve_factor(factor, g), dz)
-        # Gradient of the merit function at the new multipliers (grad Phi is affine in lam, mu).
-        g_new = g + CM.T @ (lam_new - lam + (mu_merit - mu) * c)
-        slope = jnp.dot(g_new, dz)
-        # Not a descent direction for the merit function: fall back to the primal Newton step.
-        dz = jnp.where((slope < 0) | at_saddle, dz, -solve_factor(factor, g_new))
-        slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
-        f1 = phi(z, lam_new)
-        # When the predicted decrease is below the round-off of Phi, the merit function cannot
-        # judge the step; near a solution the full Newton step is then the right one.
-        roundoff = (slope <= 0) & (-slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1)))
+            def curvature_step(_):
+                v = saddle_direction(at_saddle, H)  # (under vmap: decomposed only if a member is at a saddle)
+                v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
+                fp, fm = phi(z + v, lam), phi(z - v, lam)
+                return jnp.where(fm < fp, -v, v)
 
-        def accept(a, fa):
-            return (fa <= f1 + 1e-4 * a * slope) | (roundoff & jnp.isfinite(fa) & (a == 1.0))
+            dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
+            lam_new = jnp.where(at_saddle, lam, lam_new)
+            # Dual safeguard: a multiplier step far larger than the multipliers themselves comes from a
+            # nearly rank-deficient constraint Jacobian (flat states) and would make the merit function
+            # unbounded; take the primal Newton step with the current multipliers instead.
+            nu0 = lam + mu * c
+            wild = jnp.max(jnp.abs(dnu)) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0)))
+            wild = wild & problem.dual_safeguard
+            # (once the primal problem is solved, the first-order update lam + mu c still applies).
+            primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
+            lam_new = jnp.where(wild, jnp.where(primal_done, nu0, lam), lam_new)
+            dz = jnp.where(wild & ~at_saddle, -solve_factor(factor, g), dz)
+            # Gradient of the merit function at the new multipliers (grad Phi is affine in lam, mu).
+            g_new = g + CM.T @ (lam_new - lam + (mu_merit - mu) * c)
+            slope = jnp.dot(g_new, dz)
+            # Not a descent direction for the merit function: fall back to the primal Newton step.
+            dz = jnp.where((slope < 0) | at_saddle, dz, -solve_factor(factor, g_new))
+            slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
+            f1 = phi(z, lam_new)
+            # When the predicted decrease is below the round-off of Phi, the merit function cannot
+            # judge the step; near a solution the full Newton step is then the right one.
+            roundoff = (slope <= 0) & (-slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1)))
 
-        def ls_cond(cc):
-            a, fa, k = cc
-            return (~accept(a, fa)) & (k < 40)
+            def accept(a, fa):
+                return (fa <= f1 + 1e-4 * a * slope) | (roundoff & jnp.isfinite(fa) & (a == 1.0))
 
-        def ls_body(cc):
-            a, _, k = cc
-            a = 0.5 * a
-            return a, phi(z + a * dz, lam_new), k + 1
+            def ls_cond(cc):
+                a, fa, k = cc
+                return (~accept(a, fa)) & (k < 40)
 
-        # Second-order correction (Nocedal & Wright, sec. 18.3): when the full step is rejected
-        # because the constraints curve away from their linearisation (the Maratos effect: the
-        # end-clamp conditions are rotations), project z + dz back towards c = 0 with the same
-        # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz), and try that before backtracking.
-        f_full = phi(z + dz, lam_new)
-        c_full = problem.constraints(z + dz, data)
-        dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
-        f_soc = phi(z + dz + dz_soc, lam_new)
-        use_soc = (~accept(1.0, f_full)) & accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
-        dz = jnp.where(use_soc, dz + dz_soc, dz)
-        f_first = jnp.where(use_soc, f_soc, f_full)
-        a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), f_first, jnp.asarray(0)))
-        ls_ok = accept(a, fa)
-        tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
-               (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
-        finite = jnp.isfinite(f0) & jnp.all(jnp.isfinite(g))
-        advance = ~done & ls_ok & finite
-        result = jnp.where(
-            done | tiny, 0,
-            jnp.where(~finite, int(RESULTS.nonfinite), jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))),
-        )
-        return _KKT(
-            jnp.where(advance, z + a * dz, z),
-            jnp.where(advance, lam_new, lam),
-            s.steps + (~done).astype(int),
-            result, gnorm, cmax, H, factor, C, delta > 0,
-        )
+            def ls_body(cc):
+                a, _, k = cc
+                a = 0.5 * a
+                return a, phi(z + a * dz, lam_new), k + 1
+
+            # Second-order correction (Nocedal & Wright, sec. 18.3): when the full step is rejected
+            # because the constraints curve away from their linearisation (the Maratos effect: the
+            # end-clamp conditions are rotations), project z + dz back towards c = 0 with the same
+            # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz), and try that before backtracking.
+            f_full = phi(z + dz, lam_new)
+            c_full = problem.constraints(z + dz, data)
+            dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
+            f_soc = phi(z + dz + dz_soc, lam_new)
+            use_soc = (~accept(1.0, f_full)) & accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
+            dz = jnp.where(use_soc, dz + dz_soc, dz)
+            f_first = jnp.where(use_soc, f_soc, f_full)
+            a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), f_first, jnp.asarray(0)))
+            ls_ok = accept(a, fa)
+            tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
+                   (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
+            finite = jnp.isfinite(f0) & jnp.all(jnp.isfinite(g))
+            advance = ~done & ls_ok & finite
+            result = jnp.where(
+                done | tiny, 0,
+                jnp.where(~finite, int(RESULTS.nonfinite), jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))),
+            )
+            return jnp.where(advance, z + a * dz, z), jnp.where(advance, lam_new, lam), result
+
+        z_next, lam_next, result = jax.lax.cond(done, lambda _: (z, lam, jnp.asarray(0)), step, None)
+        return _KKT(z_next, lam_next, s.steps + (~done).astype(int), result, gnorm, cmax, H, factor, C, delta > 0)
 
     return _kkt_loop(cond, body, z, lam, m.shape[0])
 
@@ -607,14 +609,20 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
 
 def interpolate_data(a: SceneData, b: SceneData, h):
     """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
-    R(h) = exp(h log(R_b R_a^T)) R_a; the end force linearly.  At h >= 1 exactly b: the last stage
+    R(h) = exp(h log(R_b R_a^T)) R_a; the end force, the width and the reference curvature
+    linearly.  At h >= 1 exactly b: the last stage
     solves for the requested poses, not for their rounded interpolation."""
 
     p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
     p1, t1, e1 = interpolate_pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1, h)
     # The end force (load control) linearly; its line's direction is the target's throughout.
     f1 = b.f1 if a.f1 is None or b.f1 is None else (1 - h) * a.f1 + h * b.f1
-    d = SceneData(b.wbar, b.kg0, p0, t0, e0, p1, t1, e1, f1, b.a1)
+    # Width and reference curvature linearly as well (a warm start from a Solution of another
+    # width starts at that width, where it is an equilibrium); written a + h (b - a) so that
+    # equal values stay exactly equal.
+    wbar = a.wbar + h * (b.wbar - a.wbar)
+    kg0 = a.kg0 + h * (b.kg0 - a.kg0)
+    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1)
     return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 
 
@@ -629,13 +637,18 @@ class _Cont(NamedTuple):
 
 
 def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData, data: SceneData,
-               tols: Tolerances, first_step) -> tuple[Stage, jax.Array, jax.Array]:
+               tols: Tolerances, first_step, start=None) -> tuple[Stage, jax.Array, jax.Array]:
     """Follow the clamp poses from ``data0`` (where z0, lam0 is an equilibrium) to ``data``.
 
     The first stage re-solves at h = 0, which also provides the Hessian for the first predictor.
     Every later stage predicts with the tangent of the equilibrium path, dz/dh = -H^-1 d(grad)/dh
     (implicit function theorem; d(grad)/dh by a forward difference of the gradient), and corrects
     with the constrained minimiser.  Returns (final stage, inner iterations, stages).
+
+    ``start = (exact, H0, C0)``: where ``exact`` (a boolean array) holds, (z0, lam0) is a
+    converged equilibrium of ``data0`` with Hessian H0 and constraint Jacobian C0 (a previous
+    Solution's), and the re-solve at h = 0 is skipped: the first stage predicts from it at once.
+    It would only evaluate the same derivatives again (a third of an incremental solve's time).
     """
     grad = jax.grad(problem.objective)
 
@@ -698,7 +711,17 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     zeros = jnp.zeros((N, N), z0.dtype)
     stage0 = Stage(z0, lam0, tols.mu0, jnp.asarray(-1), jnp.asarray(0), zeros, (zeros, jnp.ones(N, z0.dtype)),
                    jnp.zeros((problem.n_constraints, N), z0.dtype))
-    s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), jnp.asarray(False), stage0,
+    started = jnp.asarray(False)
+    if start is not None:
+        exact, H0, C0 = start
+        exact = jnp.asarray(exact, bool)
+        # (Factorised only where it is used: H0 of a failed Solution may be anything.)
+        factor0 = jax.lax.cond(exact, lambda H: factorise(H, jnp.asarray(problem.groups))[0],
+                               lambda H: stage0.factor, H0)
+        given = Stage(z0, lam0, tols.mu0, jnp.asarray(0), jnp.asarray(0), H0, factor0, C0)
+        stage0 = jax.tree_util.tree_map(lambda a, b: jnp.where(exact, a, b), given, stage0)
+        started = exact
+    s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), started, stage0,
                jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)

@@ -3,6 +3,7 @@ returned surfaces of the paper's examples 2 and 3."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -107,6 +108,56 @@ def test_uniform_states_are_exact_3d_equilibria(kn, eta, kg, width_term):
 def example_solution(request):
     scene = examples.EXAMPLES[request.param]()
     return request.param, scene, js.solve(scene)
+
+
+def _with_end_moved(scene, dx):
+    end = scene.end
+    return js.Scene(scene.strip, scene.start, js.Clamp(np.asarray(end.position) + dx, end.tangent,
+                                                       end.width_direction))
+
+
+def test_warm_start_from_an_equilibrium_skips_the_re_solve(example_solution):
+    """A warm start from a converged Solution of the same problem predicts from it at once (its
+    Hessian and Jacobian are the first stage's): for a 1% move of the end clamp, one stage fewer
+    than the re-solve at h = 0 and then the same stages (one for the spatial example).  The equilibrium is the one the
+    re-solving path reaches (init marked not converged, so its Hessian is not trusted) and the one
+    the default start reaches (an independent path)."""
+    name, scene, sol = example_solution
+    L = float(scene.strip.length)
+    moved = _with_end_moved(scene, np.array([0.01 * L, 0.0, 0.0]))
+    fast = js.solve(moved, init=sol)
+    untrusted = dataclasses.replace(sol, result=jnp.asarray(int(js.RESULTS.max_steps_reached)))
+    slow = js.solve(moved, init=untrusted)
+    assert fast.converged and slow.converged
+    # The same path after the skipped stage (the curved band's in-plane move takes several).
+    stages = int(fast.stats["continuation_stages"])
+    assert int(slow.stats["continuation_stages"]) == stages + 1
+    assert int(slow.stats["iterations"]) == int(fast.stats["iterations"])
+    if name == "spatial":
+        assert stages == 1
+    cold = js.solve(moved)
+    for other in (slow, cold):
+        assert abs(float(fast.energy) - float(other.energy)) <= 1e-10 * abs(float(other.energy))
+        _, xa, da = fast.sample(41)
+        _, xb, db = other.sample(41)
+        assert np.max(np.abs(xa - xb)) < 1e-7 * L and np.max(np.abs(da - db)) < 1e-6
+
+
+def test_warm_start_from_another_width_continues_in_the_width(example_solution):
+    """init= a Solution of another width: the continuation starts at init's width (where init is
+    an equilibrium) and ramps it with the poses, to the equilibrium the default start reaches."""
+    name, scene, sol = example_solution
+    st = scene.strip
+    wider = js.Scene(js.Strip(st.length, 1.2 * st.width, st.thickness, st.youngs_modulus, st.poisson_ratio,
+                              st.reference_curvature), scene.start, scene.end)
+    warm = js.solve(wider, init=sol)
+    cold = js.solve(wider)
+    assert warm.converged and cold.converged
+    assert abs(float(warm.energy) - float(cold.energy)) <= 1e-10 * abs(float(cold.energy))
+    assert abs(float(warm.energy) - float(sol.energy)) > 1e-6 * abs(float(sol.energy))  # the width mattered
+    _, xa, _ = warm.sample(41)
+    _, xb, _ = cold.sample(41)
+    assert np.max(np.abs(xa - xb)) < 1e-7 * float(st.length)
 
 
 def test_3d_examples_meet_the_constraints(example_solution):
