@@ -388,7 +388,8 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             # Not a descent direction for the merit function: fall back to the primal Newton step.
             dz = jnp.where((slope < 0) | at_saddle, dz, -solve_factor(factor, g_new))
             slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
-            f1 = phi(z, lam_new)
+            # Phi at the new multipliers, without another evaluation (Phi is affine in lam).
+            f1 = jnp.where(jnp.isfinite(f0), f0 + jnp.dot(lam_new - lam, c), jnp.inf)
             # When the predicted decrease is below the round-off of Phi, the merit function cannot
             # judge the step; near a solution the full Newton step is then the right one.
             roundoff = (slope <= 0) & (-slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1)))
@@ -409,13 +410,17 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             # because the constraints curve away from their linearisation (the Maratos effect: the
             # end-clamp conditions are rotations), project z + dz back towards c = 0 with the same
             # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz), and try that before backtracking.
+            # (Only evaluated where the full step is rejected; under vmap both branches run.)
             f_full = phi(z + dz, lam_new)
-            c_full = problem.constraints(z + dz, data)
-            dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
-            f_soc = phi(z + dz + dz_soc, lam_new)
-            use_soc = (~accept(1.0, f_full)) & accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
-            dz = jnp.where(use_soc, dz + dz_soc, dz)
-            f_first = jnp.where(use_soc, f_soc, f_full)
+
+            def correction(dz):
+                c_full = problem.constraints(z + dz, data)
+                dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
+                f_soc = phi(z + dz + dz_soc, lam_new)
+                use_soc = accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
+                return jnp.where(use_soc, dz + dz_soc, dz), jnp.where(use_soc, f_soc, f_full)
+
+            dz, f_first = jax.lax.cond(accept(1.0, f_full), lambda dz: (dz, f_full), correction, dz)
             a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), f_first, jnp.asarray(0)))
             ls_ok = accept(a, fa)
             tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
