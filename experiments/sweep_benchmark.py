@@ -12,11 +12,13 @@ For the planar and the spatial example: COUNT widths (b/L from 0.02 to 0.2), sol
   loop         a Python loop of compiled js.solve calls from the default start
   loop (cont.) the same loop, each solve started from the previous width's equilibrium (init=)
 
-in the same run. Prints solves per second and the ratio; docs/benchmark.md keeps the table.
+in the same run, in interleaved rounds (each round runs all four; medians over the rounds). Prints
+solves per second and the ratio; docs/benchmark.md keeps the table.
 
 The planar example's sweep runs the planar reduction's own solver vmapped (as js.solve does for
-one planar scene); the spatial example's the full model.  Timings are medians of --repeat runs
-for the planar example (a sweep takes well under a second) and of one run for the spatial one.
+one planar scene); the spatial example's the full model.  Timings are medians of --repeat rounds
+for the planar example (a sweep takes well under a second) and of --repeat-full rounds for the
+spatial one (a round takes about half a minute).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def with_width(scene, w):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--count", type=int, default=256)
-    ap.add_argument("--repeat", type=int, default=5, help="runs of the planar example (median)")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds for the planar example (median)")
+    ap.add_argument("--repeat-full", type=int, default=3, help="rounds for the full-model examples (median)")
     ap.add_argument("--examples", default="planar,spatial")
     args = ap.parse_args(argv)
     rows = []
@@ -49,7 +52,7 @@ def main(argv=None):
         scene = examples.EXAMPLES[name]()
         L = float(scene.strip.length)
         widths = np.geomspace(0.02, 0.2, args.count) * L
-        repeat = args.repeat if name == "planar" else 1
+        repeat = args.repeat if name == "planar" else args.repeat_full
         t = time.perf_counter()
         js.sweep(scene, width=widths * 1.001).energy.block_until_ready()  # compile
         print(f"{name}: first sweep (compile and run) {time.perf_counter() - t:.1f} s", flush=True)
@@ -61,13 +64,6 @@ def main(argv=None):
         js.solve(scene)
         js.solve(scene, init=js.solve(with_width(scene, widths[0])))
 
-        def timed(f):
-            times, out = [], None
-            for _ in range(repeat):
-                t = time.perf_counter()
-                out = f()
-                times.append(time.perf_counter() - t)
-            return float(np.median(times)), out
 
         def run_sweep():
             sol = js.sweep(scene, width=widths)
@@ -86,11 +82,22 @@ def main(argv=None):
             jax.block_until_ready(sol.energy)
             return sol
 
-        t_sweep, sol = timed(run_sweep)
+        # Interleaved rounds (each round runs all four once), so that the machine's changing
+        # load hits them alike; medians over the rounds.
+        runs = {"sweep": run_sweep, "loop": lambda: [js.solve(with_width(scene, w), throw=False) for w in widths],
+                "cont": run_continued}
+        if continued:
+            runs["swc"] = run_sweep_continued
+        times, outs = {k: [] for k in runs}, {}
+        for _ in range(repeat):
+            for k, f in runs.items():
+                t = time.perf_counter()
+                outs[k] = f()
+                times[k].append(time.perf_counter() - t)
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        t_sweep, sol, t_loop, loop, t_cont, cont = med["sweep"], outs["sweep"], med["loop"], outs["loop"], med["cont"], outs["cont"]
+        t_swc, swc = (med["swc"], outs["swc"]) if continued else (float("nan"), None)
         ok = np.asarray(sol.converged)
-        t_swc, swc = timed(run_sweep_continued) if continued else (float("nan"), None)
-        t_loop, loop = timed(lambda: [js.solve(with_width(scene, w), throw=False) for w in widths])
-        t_cont, cont = timed(run_continued)
         dE = max(abs(float(sol.energy[i]) / float(loop[i].energy) - 1) for i in range(len(widths)) if ok[i] and loop[i].converged)
         if continued:  # the continued sweep against the continued loop (the same starts)
             okc = np.asarray(swc.converged)
