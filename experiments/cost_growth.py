@@ -2,15 +2,18 @@
 
     python experiments/cost_growth.py [--max 640] [--solve-max 160]
 
-Darboux formulation, degree 5: for n control values per field (2n unknowns), at the planar
-example's start state, warm medians of 5 of
+Darboux formulation (the full model, ``Model()``), degree 5: for n control values per field (2n
+unknowns), at the planar example's start state, warm medians of 5 of
 
-  hessian   the Hessian of the Lagrangian and the clamp Jacobian (what each iteration assembles)
-  factor    the Jacobi-scaled Cholesky factorisation and the KKT solve
-  gradient  the gradient of the augmented Lagrangian
+  derivatives  what each Newton iteration assembles in one pass (``DarbouxProblem.derivatives``:
+               the gradient, the end conditions, the Hessian with the structured second
+               variation of the end conditions, and their Jacobian)
+  factor       the Jacobi-scaled Cholesky factorisation and the KKT solve
+  gradient     the gradient of the augmented Lagrangian by autodiff (the line search's cost
+               driver is the objective; its gradient shows how one pass through the integrator grows)
 
-and, for n <= --solve-max, the whole warm solve of the planar example (its iterations and time
-per iteration).  Prints a table and the log-log slopes; docs/benchmark.md keeps them.
+and, for n <= --solve-max, the whole warm solve of the planar example with the full model (its
+iterations and time per iteration).  Prints a table and the log-log slopes; docs/benchmark.md keeps them.
 """
 
 from __future__ import annotations
@@ -55,9 +58,9 @@ def main(argv=None):
         control, _ = P.initial_state(data)
         z = P.compress(control, data)
         lam = jnp.zeros(6)
-        hess = jax.jit(P.hessian_and_jacobian)
+        hess = jax.jit(P.derivatives)
         grad = jax.jit(jax.grad(P.objective))
-        H, C = hess(z, data, lam, 1e4)
+        _, _, H, C = hess(z, data, lam, 1e4)
         g = grad(z, data, lam, 1e4)
         c = P.constraints(z, data)
         groups = jnp.asarray(P.groups)
@@ -72,9 +75,10 @@ def main(argv=None):
         t_g = median(lambda: grad(z, data, lam, 1e4))
         t_s, its = float("nan"), 0
         if n <= args.solve_max:
-            js.solve(scene, discretisation=disc)
-            t_s = median(lambda: js.solve(scene, discretisation=disc).energy, repeat=3)
-            its = int(js.solve(scene, discretisation=disc).stats["iterations"])
+            full = js.Model()  # (the planar example would run the planar reduction by default)
+            js.solve(scene, discretisation=disc, model=full)
+            t_s = median(lambda: js.solve(scene, discretisation=disc, model=full).energy, repeat=3)
+            its = int(js.solve(scene, discretisation=disc, model=full).stats["iterations"])
         rows.append((n, t_h, t_f, t_g, t_s, its))
         line = (f"| {n} | {2 * n} | {1e3 * t_h:.2f} | {1e3 * t_f:.3f} | {1e3 * t_g:.3f} | "
                 + (f"{1e3 * t_s:.0f} | {its} | {1e3 * t_s / its:.1f} |" if its else "— | — | — |"))
@@ -82,10 +86,15 @@ def main(argv=None):
         print(line, flush=True)
     r = np.array([[x[0], x[1], x[2], x[3]] for x in rows])
     slopes = [np.polyfit(np.log(r[-3:, 0]), np.log(r[-3:, k]), 1)[0] for k in (1, 2, 3)]
-    header = ["| n per field | unknowns | Hessian + Jacobian (ms) | factor + KKT solve (ms) | gradient (ms) | "
+    header = ["| n per field | unknowns | derivatives (ms) | factor + KKT solve (ms) | gradient (ms) | "
               "warm solve (ms) | iterations | per iteration (ms) |", "|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + table))
-    print(f"log-log slopes over the three largest n: Hessian {slopes[0]:.2f}, factor {slopes[1]:.2f}, gradient {slopes[2]:.2f}")
+    print(f"log-log slopes over the three largest n: derivatives {slopes[0]:.2f}, factor {slopes[1]:.2f}, gradient {slopes[2]:.2f}")
+    if sum(1 for x in rows if x[5]) >= 2:
+        sv = np.array([[x[0], x[4] / x[5]] for x in rows if x[5]])
+        k = min(3, len(sv))
+        print(f"log-log slope of the time per iteration over the {k} largest solved n: "
+              f"{np.polyfit(np.log(sv[-k:, 0]), np.log(sv[-k:, 1]), 1)[0]:.2f}")
     return 0
 
 
