@@ -1,12 +1,31 @@
-"""Shared fixtures: the planar scenes and their solutions, solved once per test session."""
+"""Shared fixtures: the planar scenes and their solutions, solved once per test session.
+
+The tests (not the package) turn on JAX's persistent compilation cache, in
+.pytest_cache/jax-compilation-cache: the two pytest-xdist workers, and the CLI subprocesses the
+tests start, each compile the full model's solve, and with the cache the later ones load the
+executable the first one wrote (measured: a cold spatial solve 49 s, 12.5 s from the cache; the
+rest is tracing and lowering).  The executables are the same, so are the numbers.  Set
+JAX_COMPILATION_CACHE_DIR to use another folder."""
 
 import math
+import os
+from pathlib import Path
 
-import numpy as np
-import pytest
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax-compilation-cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 
-import jaxstrip as js
-from jaxstrip import examples
+import jax  # noqa: E402  (after the environment above, which jax reads when imported)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxstrip as js  # noqa: E402
+from jaxstrip import examples  # noqa: E402
+
+# (Also when a plugin imported jax before this file: the options are read at import time.)
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 @pytest.fixture(scope="session")
