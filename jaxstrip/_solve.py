@@ -357,9 +357,10 @@ def _warm_start(problem, scene, init, data, L):
     if isinstance(problem, DarbouxProblem):
         # Intrinsic unknowns: the old dimensionless shape, placed at the new start.  Under load
         # control the end force starts at init's end reaction (init is an equilibrium under
-        # it, on the line along the new force) and is ramped to the new one.
-        # The width and reference curvature start at init's as well (the continuation ramps
-        # them with the poses), so that init is an equilibrium of data0 exactly.
+        # it, on the line along the new force; dimensionless with init's own length and
+        # stiffness) and is ramped to the new one.  The width and reference curvature start at
+        # init's as well (the continuation ramps them with the poses), so that init's shape is
+        # an equilibrium of data0.
         control = init.control
         f_start = init.reactions.end.force * init.scene.strip.length**2 / init.scene.strip.bending_stiffness
         data0 = dataclasses.replace(data, wbar=old.wbar, kg0=old.kg0, p0=shift, t0=old.t0, e0=old.e0,
@@ -382,8 +383,10 @@ def _exact_start(problem, opts: SolverOptions, init: Solution):
     when init's end point is an equilibrium of the start poses of this very problem with the
     same solver (so its Hessian is the one the first stage would evaluate again), else None.
     The Darboux formulation only: its unknowns are intrinsic, so init's Hessian and Jacobian do
-    not change when the warm start places the old shape at the new start position."""
-    same = (isinstance(problem, DarbouxProblem) and init.meta.problem is problem
+    not change when the warm start places the old shape at the new start position.  Not under
+    load control: there the start data carry init's end reaction on the new force's line, whose
+    end conditions and load term differ from the ones init's Hessian and Jacobian belong to."""
+    same = (isinstance(problem, DarbouxProblem) and not getattr(problem, "loaded", False) and init.meta.problem is problem
             and init.meta.method == opts.method == "newton"
             and init.meta.constraints == opts.constraints == "augmented_lagrangian"
             and not opts.stationary and init.hessian is not None and init.constraint_jacobian is not None)
