@@ -64,7 +64,6 @@ def main(argv=None):
         js.solve(scene)
         js.solve(scene, init=js.solve(with_width(scene, widths[0])))
 
-
         def run_sweep():
             sol = js.sweep(scene, width=widths)
             jax.block_until_ready(sol.energy)

@@ -426,9 +426,9 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
                    (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
             finite = jnp.isfinite(f0) & jnp.all(jnp.isfinite(g))
-            advance = ~done & ls_ok & finite
+            advance = ls_ok & finite  # (this branch runs only where not done)
             result = jnp.where(
-                done | tiny, 0,
+                tiny, 0,
                 jnp.where(~finite, int(RESULTS.nonfinite), jnp.where(ls_ok, -1, int(RESULTS.line_search_failed))),
             )
             return jnp.where(advance, z + a * dz, z), jnp.where(advance, lam_new, lam), result

@@ -119,9 +119,9 @@ def _with_end_moved(scene, dx):
 def test_warm_start_from_an_equilibrium_skips_the_re_solve(example_solution):
     """A warm start from a converged Solution of the same problem predicts from it at once (its
     Hessian and Jacobian are the first stage's): for a 1% move of the end clamp, one stage fewer
-    than the re-solve at h = 0 and then the same stages (one for the spatial example).  The equilibrium is the one the
-    re-solving path reaches (init marked not converged, so its Hessian is not trusted) and the one
-    the default start reaches (an independent path)."""
+    than the re-solve at h = 0 and then the same stages (one for the spatial example).  The
+    equilibrium is the one the re-solving path reaches (init marked not converged, so its Hessian
+    is not trusted) and the one the default start reaches (an independent path)."""
     name, scene, sol = example_solution
     L = float(scene.strip.length)
     moved = _with_end_moved(scene, np.array([0.01 * L, 0.0, 0.0]))
