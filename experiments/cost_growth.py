@@ -1,19 +1,25 @@
 """Cost of a Newton iteration and of a solve against the number of control values (issue 5, 5).
 
-    python experiments/cost_growth.py [--max 640] [--solve-max 160]
+    python experiments/cost_growth.py [--max 640] [--solve-max 160] [--dense-max 640]
 
-Darboux formulation (the full model, ``Model()``), degree 5: for n control values per field (2n
-unknowns), at the planar example's start state, warm medians of 5 of
+Darboux formulation (the full model, ``Model()``), degree 5, for n control values per field (2n
+unknowns), at the planar example's start state, warm medians of 5, with the Hessian written out
+dense (``DarbouxProblem.derivatives``, dense Cholesky) and kept in its structure
+(``structured_derivatives``, the O(n) Riccati factorisation of ``_structured.py``) side by side:
 
-  derivatives  what each Newton iteration assembles in one pass (``DarbouxProblem.derivatives``:
-               the gradient, the end conditions, the Hessian with the structured second
-               variation of the end conditions, and their Jacobian)
-  factor       the Jacobi-scaled Cholesky factorisation and the KKT solve
-  gradient     the gradient of the augmented Lagrangian by autodiff (the line search's cost
-               driver is the objective; its gradient shows how one pass through the integrator grows)
+  derivatives   what each Newton iteration assembles in one pass (gradient, end conditions,
+                Hessian, constraint Jacobian)
+  factor        the Jacobi-scaled factorisation (with its shift search) and the KKT solve
+  iteration     one iteration of the primal-dual Newton loop (``kkt_newton_minimise``: the
+                derivatives, the factorisation, the step and its line search), measured as
+                (t(4 iterations) - t(1 iteration)) / 3 from the start state
+  gradient      the gradient of the augmented Lagrangian by autodiff (one pass through the
+                integrator; the line search's cost driver is the objective)
 
 and, for n <= --solve-max, the whole warm solve of the planar example with the full model (its
-iterations and time per iteration).  Prints a table and the log-log slopes; docs/benchmark.md keeps them.
+iterations; the solve includes the end-of-solve diagnostics, three dense eigenproblems of the
+Hessian, O(n^3), and the dense Hessian the Solution reports).  Prints a table and the log-log
+slopes over the three largest n; docs/benchmark.md keeps them.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ import jaxstrip as js
 from jaxstrip import examples
 from jaxstrip._darboux import make_darboux_problem
 from jaxstrip._solution import scene_data
-from jaxstrip._solver import factorise, kkt_solve
+from jaxstrip._solver import factorise, kkt_newton_minimise, kkt_solve
 
 
 def median(f, repeat=5):
@@ -43,58 +49,80 @@ def median(f, repeat=5):
     return float(np.median(ts))
 
 
+def iteration_time(P, z, data, structured, repeat):
+    """Time per Newton iteration of ``kkt_newton_minimise`` (tolerances 0: it runs max_steps)."""
+    run = jax.jit(lambda z, k: kkt_newton_minimise(P, z, jnp.zeros(6), 1e4, data, 0.0, 0.0, k, structured).z)
+    t1 = median(lambda: run(z, jnp.asarray(1)), repeat)
+    t4 = median(lambda: run(z, jnp.asarray(4)), repeat)
+    return max(t4 - t1, 0.0) / 3.0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--max", type=int, default=640)
     ap.add_argument("--solve-max", type=int, default=160)
+    ap.add_argument("--dense-max", type=int, default=640)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args(argv)
     scene = examples.planar()
     data = scene_data(scene)
     ns = [n for n in (10, 20, 40, 80, 160, 320, 640) if n <= args.max]
     rows, table = [], []
+    nan = float("nan")
     for n in ns:
         disc = js.Discretisation(n)
         P = make_darboux_problem(disc, js.Model())
         control, _ = P.initial_state(data)
         z = P.compress(control, data)
         lam = jnp.zeros(6)
-        hess = jax.jit(P.derivatives)
+        groups = jnp.asarray(P.groups)
         grad = jax.jit(jax.grad(P.objective))
-        _, _, H, C = hess(z, data, lam, 1e4)
         g = grad(z, data, lam, 1e4)
         c = P.constraints(z, data)
-        groups = jnp.asarray(P.groups)
 
         @jax.jit
         def step(H, C, g, c):
             f, _ = factorise(H, groups)
             return kkt_solve(f, C, jnp.ones(6), g, c)
 
-        t_h = median(lambda: hess(z, data, lam, 1e4))
-        t_f = median(lambda: step(H, C, g, c))
-        t_g = median(lambda: grad(z, data, lam, 1e4))
-        t_s, its = float("nan"), 0
+        times = {}
+        for kind, fn in (("dense", P.derivatives), ("structured", P.structured_derivatives)):
+            if kind == "dense" and n > args.dense_max:
+                times[kind] = (nan, nan, nan)
+                continue
+            der = jax.jit(fn)
+            _, _, H, C = der(z, data, lam, 1e4)
+            times[kind] = (median(lambda: der(z, data, lam, 1e4), args.repeat),
+                           median(lambda: step(H, C, g, c), args.repeat),
+                           iteration_time(P, z, data, kind == "structured", args.repeat))
+        t_g = median(lambda: grad(z, data, lam, 1e4), args.repeat)
+        t_s, its = nan, 0
         if n <= args.solve_max:
             full = js.Model()  # (the planar example would run the planar reduction by default)
             js.solve(scene, discretisation=disc, model=full)
             t_s = median(lambda: js.solve(scene, discretisation=disc, model=full).energy, repeat=3)
             its = int(js.solve(scene, discretisation=disc, model=full).stats["iterations"])
-        rows.append((n, t_h, t_f, t_g, t_s, its))
-        line = (f"| {n} | {2 * n} | {1e3 * t_h:.2f} | {1e3 * t_f:.3f} | {1e3 * t_g:.3f} | "
-                + (f"{1e3 * t_s:.0f} | {its} | {1e3 * t_s / its:.1f} |" if its else "— | — | — |"))
+        (hd, fd, itd), (hs, fs, its_) = times["dense"], times["structured"]
+        rows.append((n, hd, fd, itd, hs, fs, its_, t_g))
+        ms = lambda t: "—" if np.isnan(t) else f"{1e3 * t:.2f}"  # noqa: E731
+        line = (f"| {n} | {2 * n} | {ms(hd)} | {ms(hs)} | {ms(fd)} | {ms(fs)} | {ms(itd)} | {ms(its_)} | {ms(t_g)} | "
+                + (f"{1e3 * t_s:.0f} | {its} |" if its else "— | — |"))
         table.append(line)
         print(line, flush=True)
-    r = np.array([[x[0], x[1], x[2], x[3]] for x in rows])
-    slopes = [np.polyfit(np.log(r[-3:, 0]), np.log(r[-3:, k]), 1)[0] for k in (1, 2, 3)]
-    header = ["| n per field | unknowns | derivatives (ms) | factor + KKT solve (ms) | gradient (ms) | "
-              "warm solve (ms) | iterations | per iteration (ms) |", "|---|---|---|---|---|---|---|---|"]
+    r = np.array(rows, dtype=float)
+    names = ["derivatives dense", "factor dense", "iteration dense", "derivatives structured",
+             "factor structured", "iteration structured", "gradient"]
+    header = ["| n per field | unknowns | derivatives dense (ms) | derivatives structured (ms) | "
+              "factor + KKT solve dense (ms) | structured (ms) | iteration dense (ms) | iteration structured (ms) | "
+              "gradient (ms) | warm solve (ms) | iterations |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + table))
-    print(f"log-log slopes over the three largest n: derivatives {slopes[0]:.2f}, factor {slopes[1]:.2f}, gradient {slopes[2]:.2f}")
-    if sum(1 for x in rows if x[5]) >= 2:
-        sv = np.array([[x[0], x[4] / x[5]] for x in rows if x[5]])
-        k = min(3, len(sv))
-        print(f"log-log slope of the time per iteration over the {k} largest solved n: "
-              f"{np.polyfit(np.log(sv[-k:, 0]), np.log(sv[-k:, 1]), 1)[0]:.2f}")
+    parts = []
+    for k, name in enumerate(names, start=1):
+        ok = np.isfinite(r[:, k]) & (r[:, k] > 0)
+        if ok.sum() >= 2:
+            x, y = np.log(r[ok, 0][-3:]), np.log(r[ok, k][-3:])
+            parts.append(f"{name} {np.polyfit(x, y, 1)[0]:.2f}")
+    print("log-log slopes over the three largest n: " + ", ".join(parts))
     return 0
 
 

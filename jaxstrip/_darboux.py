@@ -43,6 +43,7 @@ from ._energy import wunderlich_V
 from ._geometry import frame_matrix, rotation_log, rotation_quaternion
 from ._lie import MAGNUS_NODES, compose, magnus6, se3_exp
 from ._scene import Discretisation, Model
+from ._structured import SpanHessian, make_layout
 
 __all__ = ["DarbouxProblem", "make_darboux_problem"]
 
@@ -125,6 +126,8 @@ class DarbouxProblem:
     check_basis: np.ndarray  # (2, M, n): values and derivatives on the regularity check grid
     step_local: np.ndarray  # (N, 3, p + 1): the non-zero entries of step_basis
     step_cols: np.ndarray  # (N, p + 1): their columns (the step's knot span's control values)
+    check_local: np.ndarray  # (2, M, p + 1): the non-zero entries of check_basis
+    check_cols: np.ndarray  # (M, p + 1): their columns
     free_full: np.ndarray  # (n_free,): index of each free unknown in the full controls (kappa_n, d0)
     # Load control of the end clamp (``Scene(end_force=...)``): five end conditions (orientation,
     # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
@@ -149,6 +152,10 @@ class DarbouxProblem:
     @property
     def n(self):
         return self.disc.n_control
+
+    def layout(self):
+        """Index maps of the structured Hessian (``_structured.Layout``)."""
+        return make_layout(self.n, self.disc.degree, self.model.clamp_ruling == "fixed")
 
     @property
     def n_steps(self):
@@ -187,8 +194,11 @@ class DarbouxProblem:
     # ------------------------------------------------------------------ frame integration
     def _twists(self, B, k, a, kg0):
         """Twists (..., 6) at points with basis rows B (..., n)."""
-        kn = B @ k
-        d0 = B @ a
+        return self._twists_of(B @ k, B @ a, kg0)
+
+    @staticmethod
+    def _twists_of(kn, d0, kg0):
+        """Twists (..., 6) from kappa_n and d0 at the points."""
         w = jnp.stack([-d0 * kn, -kn, jnp.broadcast_to(kg0, kn.shape)], axis=-1)
         v = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], dtype=w.dtype), w.shape)
         return jnp.concatenate([w, v], axis=-1)
@@ -196,7 +206,9 @@ class DarbouxProblem:
     def step_transforms(self, control, data):
         """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
         k, a = control
-        xi = self._twists(jnp.asarray(self.step_basis), k, a, data.kg0)  # (N, 3, 6)
+        # (Local basis values and a gather: O(n) work, where the dense table would be O(n^2).)
+        cols, BL = jnp.asarray(self.step_cols), jnp.asarray(self.step_local)
+        xi = self._twists_of(jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols]), data.kg0)
         h = 1.0 / self.n_steps
         return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
 
@@ -265,33 +277,42 @@ class DarbouxProblem:
     def densities(self, control, data, B0, B1):
         """Energy density and regularity variable x = w (d0' - kg (1 + d0^2)) at basis rows."""
         k, a = control
-        kn, d0, d0p = B0 @ k, B0 @ a, B1 @ a
+        return self._density(data, B0 @ k, B0 @ a, B1 @ a)
+
+    def _density(self, data, kn, d0, d0p):
         x = _regularity_variable(data, d0, d0p)
         V = wunderlich_V(x) if self.model.width_term == "wunderlich" else 1.0
         f = 0.5 * kn * kn * (1.0 + d0 * d0) ** 2 * V
         return f, x, kn, d0, d0p
 
+    def _gauss_fields(self, control):
+        """kappa_n, d0, d0' at the Gauss points (local basis values: O(n))."""
+        k, a = control
+        b = self.basis
+        cols = jnp.asarray(b.element[:, None] + np.arange(b.degree + 1)[None, :])
+        B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
+        ac = a[cols]
+        return jnp.sum(B0 * k[cols], -1), jnp.sum(B0 * ac, -1), jnp.sum(B1 * ac, -1)
+
     def bending_energy(self, z, data):
         """The Wunderlich (or Sadowsky) bending energy alone, units B / L."""
-        b = self.basis
-        f, *_ = self.densities(self.expand(z), data, jnp.asarray(b.values[0]), jnp.asarray(b.values[1]))
-        return jnp.dot(jnp.asarray(b.weight), f)
+        f, *_ = self._density(data, *self._gauss_fields(self.expand(z)))
+        return jnp.dot(jnp.asarray(self.basis.weight), f)
 
     def energy(self, z, data):
         """The minimised functional: bending energy plus the faint ruling regularisation."""
         return self.bending_energy(z, data) + self.regularisation(z)
 
     def regularisation(self, z):
-        b = self.basis
-        _, a = self.expand(z)
-        d0, d0p = jnp.asarray(b.values[0]) @ a, jnp.asarray(b.values[1]) @ a
-        return RULING_REGULARISATION * jnp.dot(jnp.asarray(b.weight), d0p * d0p + d0 * d0)
+        _, d0, d0p = self._gauss_fields(self.expand(z))
+        return RULING_REGULARISATION * jnp.dot(jnp.asarray(self.basis.weight), d0p * d0p + d0 * d0)
 
     def regular(self, z, data):
         """Whether |x| < 1 on a grid of 16 points per span (not only at the Gauss points, so that
         the line search never steps across an edge of regression between them)."""
         _, a = self.expand(z)
-        d0, d0p = jnp.asarray(self.check_basis[0]) @ a, jnp.asarray(self.check_basis[1]) @ a
+        ac = a[jnp.asarray(self.check_cols)]
+        d0, d0p = jnp.sum(jnp.asarray(self.check_local[0]) * ac, -1), jnp.sum(jnp.asarray(self.check_local[1]) * ac, -1)
         x = _regularity_variable(data, d0, d0p)
         return jnp.max(jnp.abs(x)) < 1.0
 
@@ -367,6 +388,34 @@ class DarbouxProblem:
         K_k = sum_{j<k} eta_j and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6).  The last is psi's
         own curvature in the end pose (the rotational conditions are not affine in G).  O(N n)
         work instead of n passes of forward mode over the whole integrator."""
+        n = self.n
+        e = self._end_pieces(z, data, lam, mu)
+        T, eta, Q = e["T"], e["eta"], e["Q"]
+        ycols = e["ycols"]
+        # Scattered into the 2n full controls: J_j (N, 6, 2n); the Jacobian of G in end axes.
+        Jsc = jnp.zeros((self.n_steps, 6, 2 * n), T.dtype).at[
+            jnp.arange(self.n_steps)[:, None, None], jnp.arange(6)[None, :, None], ycols[:, None, :]].add(eta)
+        J = jnp.sum(Jsc, axis=0)
+        free = jnp.asarray(self.free_full)
+        C = (e["A"] @ J)[:, free]
+        Hf = jnp.zeros((2 * n, 2 * n), T.dtype).at[ycols[:, :, None], ycols[:, None, :]].add(e["hj"])
+        # Cross terms j < k.
+        K = jnp.cumsum(Jsc, axis=0) - Jsc
+        M = jnp.einsum("npc,pq,nqm->ncm", K, Q, eta)  # (N, 2n, 2q)
+        X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
+            jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
+        Hf = Hf + X + X.T + J.T @ e["Sg"] @ J
+        if mu is None:
+            return e["c"], C, Hf[free][:, free]
+        return e["c"], C, Hf[free][:, free], (e["g_twist"] @ J)[free]
+
+    def _end_pieces(self, z, data, lam, mu):
+        """The per-step pieces of ``end_derivatives`` (its docstring has the formulas): the end
+        conditions c, their derivative A (m, 6) in the end pose's body velocity, the step
+        transforms T (N, 4, 4), the end-frame velocities eta (N, 6, 2q) and per-step second
+        derivatives hj (N, 2q, 2q) in each step's controls ycols (N, 2q) ([kappa_n, d0] order),
+        the 6 x 6 matrices Q (cross terms) and Sg (psi's curvature in the end pose), and the
+        gradient of the end part in the end pose's body velocity, g_twist (6,) (with mu)."""
         k, a = self.expand(z)
         n, q = self.n, self.disc.degree + 1
         cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
@@ -400,10 +449,6 @@ class DarbouxProblem:
         w_, v_ = u[:, :3], u[:, 3:]  # (N, 3, 2q)
         eta = jnp.concatenate([jnp.einsum("nji,njm->nim", Ra, w_),
                                jnp.einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
-        # Scattered into the 2n full controls: J_j (N, 6, 2n); the Jacobian of G in end axes.
-        Jsc = jnp.zeros((self.n_steps, 6, 2 * n), T.dtype).at[
-            jnp.arange(self.n_steps)[:, None, None], jnp.arange(6)[None, :, None], ycols[:, None, :]].add(eta)
-        J = jnp.sum(Jsc, axis=0)
         gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
 
         def moved(xi):  # the end pose moved by the body velocity xi (to first order)
@@ -411,29 +456,65 @@ class DarbouxProblem:
 
         xi0 = jnp.zeros(6, T.dtype)
         A = jax.jacfwd(lambda xi: self._end_conditions(moved(xi), data)[0])(xi0)  # (m, 6)
-        free = jnp.asarray(self.free_full)
-        C = (A @ J)[:, free]
         # Per-step second derivatives, at the transported weights W_j.
         Wj = jnp.einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
         hr = jax.vmap(jax.hessian(lambda rr, Wm: jnp.sum(Wm * self._step_matrix(rr, data.kg0))))(r, Wj)
         hj = jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
-        Hf = jnp.zeros((2 * n, 2 * n), T.dtype).at[ycols[:, :, None], ycols[:, None, :]].add(hj)
-        # Cross terms j < k.
         Wt = G.T @ W
         Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
-        K = jnp.cumsum(Jsc, axis=0) - Jsc
-        M = jnp.einsum("npc,pq,nqm->ncm", K, Q, eta)  # (N, 2n, 2q)
-        X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
-            jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
         Sg = jax.hessian(lambda xi: psi(moved(xi), lam))(xi0)
-        Hf = Hf + X + X.T + J.T @ Sg @ J
-        if mu is None:
-            return c, C, Hf[free][:, free]
-        # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
-        # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
-        W2 = jax.grad(psi)(G, lam + mu * c)
-        g = (jnp.einsum("ab,pab->p", G.T @ W2, gens) @ J)[free]
-        return c, C, Hf[free][:, free], g
+        out = dict(c=c, A=A, T=T, eta=eta, hj=hj, ycols=ycols, Q=Q, Sg=Sg)
+        if mu is not None:
+            # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
+            # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
+            W2 = jax.grad(psi)(G, lam + mu * c)
+            out["g_twist"] = jnp.einsum("ab,pab->p", G.T @ W2, gens)
+        return out
+
+    def structured_derivatives(self, z, data, lam, mu):
+        """``derivatives`` with the Hessian kept in its structure (``_structured.SpanHessian``:
+        span blocks, the prefix-sum coupling Q, the end curvature T = Sg + mu A^T A), so that a
+        Newton iteration costs O(n): nothing of size n x n is formed.  Same g, c, C; the
+        SpanHessian equals ``derivatives``' H (tests/test_structured.py)."""
+        q = self.disc.degree + 1
+        e = self._end_pieces(z, data, lam, mu)
+        sub, ns = self.substeps, self.basis.n_elem
+        # Problem-local [kappa_n (q), d0 (q)] -> interleaved (2 r + field) within a span.
+        perm = np.ravel(np.stack([np.arange(q), q + np.arange(q)], axis=1))
+        eta = e["eta"][:, :, perm].reshape(ns, sub, 6, 2 * q)
+        hj = e["hj"][:, perm][:, :, perm].reshape(ns, sub, 2 * q, 2 * q)
+        Q = e["Q"]
+        # A span's steps: their own blocks, and the cross terms between its substeps a < b.
+        pre = jnp.cumsum(eta, axis=1) - eta
+        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, Q, eta)
+        local = jnp.sum(hj, axis=1) + within + jnp.swapaxes(within, 1, 2) + self._energy_blocks(z, data)
+        E = jnp.sum(eta, axis=1)
+        lay = self.layout()
+        H = SpanHessian.build(lay, local, E, Q, e["Sg"] + mu * (e["A"].T @ e["A"]))
+        J = H.end_jacobian()  # (6, 2n) interleaved
+        C = lay.to_free((e["A"] @ J).T).T
+        g = jax.grad(self.energy)(z, data) + lay.to_free(e["g_twist"] @ J)
+        return g, e["c"], H, C
+
+    def _energy_blocks(self, z, data):
+        """Per-span Hessian blocks (N_s, 2q, 2q), interleaved, of the energy and the ruling
+        regularisation: per Gauss point 3 x 3 Hessians in (kappa_n, d0, d0') through the local
+        basis values (element assembly)."""
+        b = self.basis
+        q = b.degree + 1
+        kn, d0, d0p = self._gauss_fields(self.expand(z))
+
+        def point(v):
+            f = self._density(data, v[0], v[1], v[2])[0]
+            return f + RULING_REGULARISATION * (v[1] * v[1] + v[2] * v[2])
+
+        hp = jax.vmap(jax.hessian(point))(jnp.stack([kn, d0, d0p], axis=1))  # (Q, 3, 3)
+        B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
+        zq = jnp.zeros_like(B0)
+        inter = lambda u, v: jnp.stack([u, v], axis=2).reshape(u.shape[0], 2 * q)  # noqa: E731
+        M = jnp.stack([inter(B0, zq), inter(zq, B0), inter(zq, B1)], axis=1)  # (Q, 3, 2q)
+        blocks = jnp.einsum("g,gia,gij,gjb->gab", jnp.asarray(b.weight), M, hp, M)
+        return blocks.reshape(b.n_elem, b.n_gauss, 2 * q, 2 * q).sum(axis=1)
 
     def derivatives(self, z, data, lam, mu):
         """What a Newton iteration needs in one pass: the gradient of ``objective`` (where the
@@ -547,13 +628,15 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     n_free = n + len(interior_d0)
     grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
+    check_cols = np.minimum(np.floor(grid * basis.n_elem).astype(int), basis.n_elem - 1)[:, None] + np.arange(p + 1)[None, :]
+    check_local = np.take_along_axis(check_basis, np.broadcast_to(check_cols[None], (2,) + check_cols.shape), axis=2)
+    assert np.allclose(np.abs(check_basis).sum(axis=2), np.abs(check_local).sum(axis=2))
     span = np.repeat(np.arange(basis.n_elem), substeps)
     step_cols = span[:, None] + np.arange(p + 1)[None, :]
     step_local = np.take_along_axis(step_basis, np.broadcast_to(step_cols[:, None, :], (n_steps, 3, p + 1)), axis=2)
     assert np.allclose(np.abs(step_basis).sum(axis=2), np.abs(step_local).sum(axis=2))
     free_full = np.concatenate([np.arange(n), n + interior_d0])
     return DarbouxProblem(check_basis=check_basis, step_local=step_local, step_cols=step_cols, free_full=free_full,
-        
-        disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=5 if loaded else 6,
+        check_local=check_local, check_cols=check_cols, disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=5 if loaded else 6,
         groups=np.arange(n_free), step_basis=step_basis, loaded=bool(loaded),
     )

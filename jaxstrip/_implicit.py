@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._solver import SolverOptions, Stage, run_solver
+from ._solver import SolverOptions, Stage, as_dense, run_solver
 
 __all__ = ["equilibrium", "constrained_spectrum", "SINGULAR_CONDITION"]
 
@@ -107,7 +107,7 @@ def kkt_matrix(problem, H, C):
 def kkt_tangent(problem, stage: Stage, data, ddata):
     """(dz, dlam) of the equilibrium along the scene change ``ddata`` (NaN where singular)."""
     z, lam, mu = stage.z, stage.lam, stage.mu
-    H, C = stage.hessian, stage.jacobian
+    H, C = as_dense(stage.hessian), stage.jacobian
     m = problem.constraint_weights()
     grad = jax.grad(problem.objective)
     # Mixed derivatives d/dd grad_z Phi and d/dd c: one forward pass each, linear in ddata.

@@ -99,6 +99,9 @@ class Solution:
     # the implicit derivatives use them.
     hessian: jax.Array = None
     constraint_jacobian: jax.Array = None
+    # The same Hessian in its structure (``_structured.SpanHessian``) where the solve kept it so
+    # (many control values): a warm start from this Solution starts from it.
+    span_hessian: object = None
 
     @property
     def converged(self):
@@ -184,13 +187,13 @@ class Solution:
 
 def _solution_flatten(sol):
     children = (sol.scene, sol.control, sol.multipliers, sol.penalty, sol.result, sol.energy,
-                sol.reactions, sol.diagnostics, sol.hessian, sol.constraint_jacobian)
+                sol.reactions, sol.diagnostics, sol.hessian, sol.constraint_jacobian, sol.span_hessian)
     return children, sol.meta
 
 
 def _solution_unflatten(meta, children):
-    *head, H, C = children
-    return Solution(*head, meta, H, C)
+    *head, H, C, HS = children
+    return Solution(*head, meta, H, C, HS)
 
 
 jax.tree_util.register_pytree_node(Solution, _solution_flatten, _solution_unflatten)

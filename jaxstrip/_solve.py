@@ -20,7 +20,7 @@ from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
 from ._ipopt import IPOPT_CONSTRAINTS
 from ._implicit import constrained_basis, equilibrium, is_singular
-from ._solver import RESULTS, SolverOptions, default_tolerances
+from ._solver import RESULTS, SolverOptions, as_dense, default_tolerances
 
 __all__ = ["solve"]
 
@@ -228,8 +228,10 @@ def _compiled(problem: Problem, opts: SolverOptions):
         # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
         stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
-        return _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, stage.hessian,
-                       stage.jacobian, steps, stages, bending_stiffness, length, closure_tolerance(tols.constraint))
+        out = _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, as_dense(stage.hessian),
+                      stage.jacobian, steps, stages, bending_stiffness, length, closure_tolerance(tols.constraint))
+        # The structured Hessian too, for a later exact warm start (``_exact_start``).
+        return (*out, jax.lax.stop_gradient(stage.hessian) if opts.structured else None)
 
     return jax.jit(run)
 
@@ -289,15 +291,22 @@ def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, optio
     control, lam, mu, result, energy, reactions, diag, H, C = out
     diag = dict(diag, solve_time_s=info["solve_time_s"], ipopt_status=jnp.asarray(info["ipopt_status"]),
                 function_evaluations=jnp.asarray(info["evaluations"]), penalty_weight=mu)
-    if constraints == "penalty" and int(result) == 0 and not float(diag["max_constraint_violation"]) <= PENALTY_VIOLATION:
-        # IPOPT converged on the penalised objective, to a state far off the isometry: not the
-        # modelled strip (seen at weight 1e6 with violations of order one).
-        result = jnp.asarray(int(RESULTS.constraints_not_met))
+    if constraints == "penalty":
+        # The penalised conditions themselves (the weak isometry averages c_i, dimensionless),
+        # which the penalty leaves at O(1 / weight).  Not the fine-grid violation above: that
+        # one also measures the local discretisation's error between the quadrature points
+        # (0.14 on the spatial example at n = 20 with the constraints exact, at every weight).
+        penalised = float(jnp.max(jnp.abs(problem.constraints(z, data))))
+        diag = dict(diag, penalised_violation=jnp.asarray(penalised))
+        if int(result) == 0 and not penalised <= PENALTY_VIOLATION:
+            # IPOPT converged on the penalised objective, to a state far off the isometry: not
+            # the modelled strip (seen at weight 1e6 with violations of order one).
+            result = jnp.asarray(int(RESULTS.constraints_not_met))
     return control, lam, mu, result, energy, reactions, diag, H, C
 
 
-# The largest isometry violation (dimensionless) that the fixed-penalty IPOPT variant may leave
-# and still call its end point an equilibrium of the strip.
+# The largest violation of the penalised (weak) isometry conditions (dimensionless) that the
+# fixed-penalty IPOPT variant may leave and still call its end point an equilibrium of the strip.
 PENALTY_VIOLATION = 0.1
 
 
@@ -378,6 +387,18 @@ def _warm_start(problem, scene, init, data, L):
     return problem.compress(control, data0), lam0, data0
 
 
+# From this many control values per field on, the Newton iteration of the Darboux formulation
+# keeps its Hessian in structure and factorises it in O(n) (``_structured.py``); below, the dense
+# Cholesky factorisation is faster (experiments/cost_growth.py measures both).
+STRUCTURED_MIN_CONTROL = 48
+
+
+def _structured(problem, method, constraints, stationary):
+    return (isinstance(problem, DarbouxProblem) and hasattr(problem, "structured_derivatives") and method == "newton"
+            and constraints == "augmented_lagrangian" and not stationary
+            and problem.disc.n_control >= STRUCTURED_MIN_CONTROL)
+
+
 def _exact_start(problem, opts: SolverOptions, init: Solution):
     """``run_solver``'s ``start`` for a warm start from ``init``: (converged, Hessian, Jacobian)
     when init's end point is an equilibrium of the start poses of this very problem with the
@@ -390,10 +411,12 @@ def _exact_start(problem, opts: SolverOptions, init: Solution):
             and init.meta.method == opts.method == "newton"
             and init.meta.constraints == opts.constraints == "augmented_lagrangian"
             and not opts.stationary and init.hessian is not None and init.constraint_jacobian is not None)
-    if not same:
+    # (The structured iteration starts from init's structured Hessian, a dense one from the dense.)
+    H0 = init.span_hessian if opts.structured else init.hessian
+    if not same or H0 is None:
         return None
     exact = jnp.all(jnp.asarray(init.result) == 0)
-    return exact, init.hessian, init.constraint_jacobian
+    return exact, H0, init.constraint_jacobian
 
 
 def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
@@ -535,7 +558,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         raise InvalidSceneError("ipopt_options= applies to method='ipopt' only")
     if penalty is not None:
         raise InvalidSceneError("penalty= applies to method='ipopt' only (newton and lbfgs raise their weights on a schedule)")
-    opts = SolverOptions(method=method, constraints=constraints, stationary=bool(stationary))
+    opts = SolverOptions(method=method, constraints=constraints, stationary=bool(stationary),
+                         structured=_structured(problem, method, constraints, stationary))
     if (isinstance(problem, PlanarProblem) and not problem.loaded and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary and concrete):
         sol = _solve_planar(scene, problem, init, tol, data, L)
@@ -553,13 +577,13 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     tols = _tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()
-    control, lam, mu, result, energy, reactions, diag, H, C = _compiled(problem, opts)(
+    control, lam, mu, result, energy, reactions, diag, H, C, HS = _compiled(problem, opts)(
         z0, lam0, data0, data, tols, jnp.asarray(first_step, float),
         scene.strip.bending_stiffness, L, start)
     if not traced:
         jax.block_until_ready(energy)
         diag = dict(diag, solve_time_s=time.perf_counter() - t_start)
-    sol = Solution(scene, control, lam, mu, result, energy, reactions, diag, _Meta(problem, method, constraints), H, C)
+    sol = Solution(scene, control, lam, mu, result, energy, reactions, diag, _Meta(problem, method, constraints), H, C, HS)
     if throw and not traced and not bool(np.all(np.asarray(result) == 0)):
         raise SolveError(f"solve failed: {sol.reason}")
     return sol

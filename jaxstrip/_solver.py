@@ -26,6 +26,7 @@ import optax
 
 from ._geometry import interpolate_pose
 from ._problem import Problem, SceneData
+from ._structured import SpanFactor, SpanHessian, factor_spans, solve_spans
 
 __all__ = ["RESULTS", "MESSAGES", "SolverOptions", "Tolerances", "default_tolerances", "run_solver"]
 
@@ -101,6 +102,10 @@ class SolverOptions:
     # Newton on the KKT conditions without descent safeguards: converges to the equilibrium near
     # the start whether it is stable or not (``solve(..., stationary=True)``).
     stationary: bool = False
+    # The Newton iteration keeps the Darboux formulation's Hessian in its structure and factorises
+    # it by the O(n) Riccati recursion (``_structured.py``) instead of as a dense matrix (set by
+    # ``solve`` from the problem size: ``_solve.STRUCTURED_MIN_CONTROL``).
+    structured: bool = False
 
 
 
@@ -162,9 +167,14 @@ def _shifted_cholesky_solve(H, g):
     return p, delta > 0, ok
 
 
+def as_dense(H):
+    """H as a dense matrix (a ``SpanHessian`` written out; a dense one as it is)."""
+    return H.dense() if isinstance(H, SpanHessian) else H
+
+
 def _lowest_eigenvector(H):
     """Unit eigenvector of the smallest eigenvalue of the symmetric H (with LAPACK's sign)."""
-    return jnp.linalg.eigh(H)[1][:, 0]
+    return jnp.linalg.eigh(as_dense(H))[1][:, 0]
 
 
 @jax.custom_batching.custom_vmap
@@ -185,10 +195,10 @@ def _saddle_direction_vmap(axis_size, in_batched, at_saddle, H):
     pred_batched, H_batched = in_batched
     if not pred_batched:
         at_saddle = jnp.broadcast_to(at_saddle, (axis_size,))
-    if not H_batched:
-        H = jnp.broadcast_to(H, (axis_size,) + H.shape)
+    # (H may be a SpanHessian: broadcast its unbatched leaves.)
+    H = jax.tree_util.tree_map(lambda x, b: x if b else jnp.broadcast_to(x, (axis_size,) + x.shape), H, H_batched)
     v = jax.lax.cond(jnp.any(at_saddle), jax.vmap(_lowest_eigenvector),
-                     lambda H: jnp.zeros(H.shape[:-1], H.dtype), H)
+                     lambda H: jnp.zeros((axis_size, H.shape[-1]), H.dtype), H)
     return jnp.where(at_saddle[:, None], v, jnp.zeros_like(v)), True
 
 
@@ -268,17 +278,24 @@ class _KKT(NamedTuple):
     shifted: jax.Array
 
 
+def _jacobi(diag, groups):
+    dH = jnp.abs(diag)
+    n_groups = dH.shape[0]
+    dH = (jax.ops.segment_sum(dH, groups, n_groups) / jax.ops.segment_sum(jnp.ones_like(dH), groups, n_groups))[groups]
+    return jnp.sqrt(jnp.maximum(dH, 1e-12 * jnp.max(dH)))
+
+
 def factorise(H, groups):
     """Cholesky factor of D^-1 H D^-1 + delta I (Jacobi scaling), with the smallest delta in
     {0, 1e-10, 1e-9, ...} for which the factorisation exists.
 
     D^2 averages |diag H| over each control point's 3-vector (``groups``), so the scaling, and
     with it every decision of the solver, is invariant under rotations of the scene.
-    Returns ((L, D), delta).  ``solve_factor`` applies the inverse."""
-    dH = jnp.abs(jnp.diag(H))
-    n_groups = H.shape[0]
-    dH = (jax.ops.segment_sum(dH, groups, n_groups) / jax.ops.segment_sum(jnp.ones_like(dH), groups, n_groups))[groups]
-    D = jnp.sqrt(jnp.maximum(dH, 1e-12 * jnp.max(dH)))
+    Returns ((L, D), delta), or for a ``SpanHessian`` its Riccati factorisation (a ``SpanFactor``:
+    the same matrix, the same shifts, in O(n)).  ``solve_factor`` applies the inverse."""
+    if isinstance(H, SpanHessian):
+        return _factorise_spans(H, groups)
+    D = _jacobi(jnp.diag(H), groups)
     Hs = H / D[:, None] / D[None, :]
     eye = jnp.eye(H.shape[0], dtype=H.dtype)
 
@@ -296,24 +313,53 @@ def factorise(H, groups):
     return (L, D), delta
 
 
+def _factorise_spans(H, groups):
+    D = _jacobi(H.diagonal(), groups)
+
+    def cond(c):
+        return (~c[1]) & (c[2] < 20)
+
+    def body(c):
+        _, _, k, delta = c
+        delta = jnp.where(delta == 0, 1e-10, 10.0 * delta)
+        F, ok = factor_spans(H, D, delta)
+        return F, ok, k + 1, delta
+
+    F0, ok0 = factor_spans(H, D, jnp.asarray(0.0, H.dtype))
+    F, _, _, delta = jax.lax.while_loop(cond, body, (F0, ok0, jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
+    return F, delta
+
+
+def second_order_zeros(problem, structured, n, dtype):
+    """Placeholder (Hessian, factor) for the solver states before the first evaluation."""
+    if structured:
+        lay = problem.layout()
+        return SpanHessian.zeros(lay, dtype), SpanFactor.zeros(lay, dtype)
+    zeros = jnp.zeros((n, n), dtype)
+    return zeros, (zeros, jnp.ones(n, dtype))
+
+
 def solve_factor(factor, b):
+    if isinstance(factor, SpanFactor):
+        return solve_spans(factor, b)
     L, D = factor
     Db = b / D if b.ndim == 1 else b / D[:, None]
     x = jax.scipy.linalg.cho_solve((L, True), Db)
     return x / D if b.ndim == 1 else x / D[:, None]
 
 
-def _kkt_loop(cond, body, z, lam, n_constraints):
-    """Run a KKT iteration (``kkt_newton_minimise`` or ``kkt_root``) from (z, lam) to its end."""
+def _kkt_loop(cond, body, z, lam, n_constraints, second=None):
+    """Run a KKT iteration (``kkt_newton_minimise`` or ``kkt_root``) from (z, lam) to its end;
+    ``second``: the (Hessian, factor) placeholders (``second_order_zeros``; dense by default)."""
     N = z.shape[0]
-    zeros = jnp.zeros((N, N), z.dtype)
+    H0, factor0 = second if second is not None else second_order_zeros(None, False, N, z.dtype)
     s0 = _KKT(z, lam, jnp.asarray(0), jnp.asarray(-1), jnp.asarray(jnp.inf), jnp.asarray(jnp.inf),
-              zeros, (zeros, jnp.ones(N, z.dtype)), jnp.zeros((n_constraints, N), z.dtype), jnp.asarray(False))
+              H0, factor0, jnp.zeros((n_constraints, N), z.dtype), jnp.asarray(False))
     s = jax.lax.while_loop(cond, body, s0)
     return s._replace(result=jnp.where(s.result == -1, int(RESULTS.max_steps_reached), s.result))
 
 
-def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_steps):
+def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_steps, structured=False):
     """Primal-dual Newton on the KKT conditions of  min Xi  s.t.  c(z) = 0.
 
     Each step solves  [H  C^T M; M C  0] [dz; dnu] = -[grad Phi; M c]  by a Schur complement on
@@ -321,6 +367,9 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
     shifted where it is indefinite), updates the multipliers to nu + dnu, and backtracks on Phi
     with the new multipliers.  mu only convexifies Phi and is not raised, so the Hessian stays
     well conditioned while the constraints converge quadratically with z.
+
+    ``structured``: the Hessian as a ``SpanHessian`` (``problem.structured_derivatives``) and its
+    O(n) factorisation; the same iteration otherwise.
     """
     m = problem.constraint_weights()
 
@@ -340,7 +389,9 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
 
     def body(s):
         z, lam = s.z, s.lam
-        if getattr(problem, "derivatives", None) is not None:  # one pass (Darboux: no autodiff through the integrator)
+        if structured:
+            g, c, H, C = problem.structured_derivatives(z, data, lam, mu)
+        elif getattr(problem, "derivatives", None) is not None:  # one pass (Darboux: no autodiff through the integrator)
             g, c, H, C = problem.derivatives(z, data, lam, mu)
         else:
             g = grad(z, data, lam, mu)
@@ -436,7 +487,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         z_next, lam_next, result = jax.lax.cond(done, lambda _: (z, lam, jnp.asarray(0)), step, None)
         return _KKT(z_next, lam_next, s.steps + (~done).astype(int), result, gnorm, cmax, H, factor, C, delta > 0)
 
-    return _kkt_loop(cond, body, z, lam, m.shape[0])
+    return _kkt_loop(cond, body, z, lam, m.shape[0], second_order_zeros(problem, structured, z.shape[0], z.dtype))
 
 
 def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
@@ -570,7 +621,7 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
         if opts.stationary:
             r = kkt_root(problem, z, lam, data, gtol, ctol, opts.max_newton)
         else:
-            r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton)
+            r = kkt_newton_minimise(problem, z, lam, mu, data, gtol, ctol, opts.max_newton, opts.structured)
         return Stage(r.z, r.lam, mu, r.result, r.steps, r.hessian, r.factor, r.jacobian)
 
     # Multiplier (or penalty) updates around an unconstrained inner minimiser.
@@ -713,8 +764,8 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result)
 
     N = z0.shape[0]
-    zeros = jnp.zeros((N, N), z0.dtype)
-    stage0 = Stage(z0, lam0, tols.mu0, jnp.asarray(-1), jnp.asarray(0), zeros, (zeros, jnp.ones(N, z0.dtype)),
+    H_zero, factor_zero = second_order_zeros(problem, opts.structured, N, z0.dtype)
+    stage0 = Stage(z0, lam0, tols.mu0, jnp.asarray(-1), jnp.asarray(0), H_zero, factor_zero,
                    jnp.zeros((problem.n_constraints, N), z0.dtype))
     started = jnp.asarray(False)
     if start is not None:

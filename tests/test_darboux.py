@@ -143,6 +143,37 @@ def test_warm_start_from_an_equilibrium_skips_the_re_solve(example_solution):
         assert np.max(np.abs(xa - xb)) < 1e-7 * L and np.max(np.abs(da - db)) < 1e-6
 
 
+def test_structured_iteration_takes_the_dense_iterations(monkeypatch):
+    """The Newton iteration with the Hessian kept in structure (``_structured.py``; forced here at
+    the default n, where solve uses the dense one) takes the dense iteration's path: the same
+    iterations and stages to the same equilibrium (energy 1e-12, shape 1e-9 L).  Its Solution
+    carries the structured Hessian, and an exact warm start from it (a 1% move of the end clamp)
+    takes one stage, like the dense one, to the same equilibrium."""
+    from jaxstrip import _solve
+
+    scene = examples.spatial()
+    L = float(scene.strip.length)
+    moved = _with_end_moved(scene, np.array([0.01 * L, 0.0, 0.0]))
+    dense = js.solve(scene)
+    dense_moved = js.solve(moved, init=dense)
+    assert dense.span_hessian is None
+    monkeypatch.setattr(_solve, "STRUCTURED_MIN_CONTROL", 1)
+    sol = js.solve(scene)
+    assert sol.span_hessian is not None
+    np.testing.assert_allclose(np.asarray(sol.span_hessian.dense()), np.asarray(sol.hessian),
+                               atol=1e-13 * float(np.max(np.abs(np.asarray(sol.hessian)))))
+    moved_sol = js.solve(moved, init=sol)
+    for a, b in ((sol, dense), (moved_sol, dense_moved)):
+        assert a.converged and b.converged
+        for k in ("iterations", "continuation_stages"):
+            assert int(a.stats[k]) == int(b.stats[k])
+        assert abs(float(a.energy) - float(b.energy)) <= 1e-12 * abs(float(b.energy))
+        _, xa, da = a.sample(41)
+        _, xb, db = b.sample(41)
+        assert np.max(np.abs(xa - xb)) < 1e-9 * L and np.max(np.abs(da - db)) < 1e-8
+    assert int(moved_sol.stats["continuation_stages"]) == 1
+
+
 def test_warm_start_from_another_width_continues_in_the_width(example_solution):
     """init= a Solution of another width: the continuation starts at init's width (where init is
     an equilibrium) and ramps it with the poses, to the equilibrium the default start reaches."""

@@ -94,7 +94,10 @@ def test_local_ipopt_converges_to_the_darboux_equilibrium_in_3d(name):
     """The local formulation (weak isometry constraints as IPOPT equality constraints) is another
     discretisation of the same strip: its energy approaches the Darboux equilibrium's under
     refinement.  The penalty variant approaches it as the weight grows (error O(1 / weight):
-    measured 6e-2, 7e-3, 7e-4 on the spatial example at 1e4, 1e5, 1e6)."""
+    measured 6e-2, 7e-3, 7e-4 on the spatial example at 1e4, 1e5, 1e6), and is accepted as an
+    equilibrium by the penalised conditions it leaves, not by the fine-grid isometry violation
+    (that one is the local discretisation's own error, 0.14 on the spatial example at n = 20
+    with the constraints exact as well)."""
     scene = getattr(examples, name)()
     ref = float(js.solve(scene, discretisation=js.Discretisation(n_control=32), tol=1e-11).energy)
     errs = []
@@ -103,11 +106,15 @@ def test_local_ipopt_converges_to_the_darboux_equilibrium_in_3d(name):
         assert sol.converged, sol.stats["ipopt_message"]
         errs.append(abs(float(sol.energy) / ref - 1.0))
     assert errs[0] < 1e-3 and errs[1] < errs[0] / 2
-    pen = []
+    pen, weak = [], []
     for weight in (1e4, 1e5):
         sol = js.solve(scene, method="ipopt", model=LOCAL, constraints="penalty", penalty=weight, tol=1e-4)
+        assert sol.converged, sol.reason
         pen.append(abs(float(sol.energy) / ref - 1.0))
+        weak.append(float(sol.stats["penalised_violation"]))
     assert pen[1] < pen[0] / 5 and pen[1] < 5e-2
+    # The penalised conditions (what the weight acts on) fall like 1 / weight.
+    assert weak[1] < weak[0] / 5, weak
 
 
 def test_ipopt_failure_is_reported_and_not_an_equilibrium(planar_scene):

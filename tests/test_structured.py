@@ -1,0 +1,128 @@
+"""The structured Hessian of the Darboux formulation (``_structured.py``): its matrix, its O(n)
+Riccati factorisation against dense linear algebra, and the derivatives that fill it against the
+dense ``DarbouxProblem.derivatives``."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip import examples
+from jaxstrip._darboux import make_darboux_problem
+from jaxstrip._solution import scene_data
+from jaxstrip._solver import factorise, saddle_direction, solve_factor
+from jaxstrip._structured import SpanHessian, factor_spans, make_layout, solve_spans
+
+
+def _random_hessian(n, p, pinned, seed, definite=True):
+    """A SpanHessian with random blocks, and its dense matrix assembled here from the definition
+    (span blocks, sum_{I<J} E_I^T Q E_J + transpose, J^T T J), independently of ``dense``."""
+    rng = np.random.default_rng(seed)
+    lay = make_layout(n, p, pinned)
+    ns, q = n - p, p + 1
+    A = rng.normal(size=(ns, 2 * q, 2 * q))
+    local = np.einsum("jab,jcb->jac", A, A) + (0.5 if definite else -3.0) * np.eye(2 * q)
+    E = rng.normal(size=(ns, 6, 2 * q))
+    Q = 0.3 * rng.normal(size=(6, 6))
+    T = rng.normal(size=(6, 6))
+    T = T @ T.T
+    H = SpanHessian.build(lay, jnp.asarray(local), jnp.asarray(E), jnp.asarray(Q), jnp.asarray(T))
+    # Reference: scatter with the masks applied the same way (pinned values are identity rows).
+    keep = ~lay.pinned
+    Es = np.zeros((ns, 6, 2 * n))
+    M = np.zeros((2 * n, 2 * n))
+    for j in range(ns):
+        idx = 2 * j + np.arange(2 * q)
+        kj = keep[idx]
+        M[np.ix_(idx, idx)] += local[j] * kj[:, None] * kj[None, :]
+        Es[j][:, idx] = E[j] * kj[None, :]
+    for i in range(ns):
+        for j in range(i + 1, ns):
+            X = Es[i].T @ Q @ Es[j]
+            M += X + X.T
+    Je = Es.sum(axis=0)
+    M += Je.T @ T @ Je + np.diag(lay.pinned.astype(float))
+    ii = lay.interleaved
+    return lay, H, M[np.ix_(ii, ii)]
+
+
+@pytest.mark.parametrize("pinned", [False, True])
+def test_span_hessian_matrix_products_and_diagonal(pinned):
+    lay, H, M = _random_hessian(12, 5, pinned, 0)
+    np.testing.assert_allclose(np.asarray(H.dense()), M, rtol=1e-13, atol=1e-11)
+    x = np.random.default_rng(1).normal(size=lay.n_free)
+    np.testing.assert_allclose(np.asarray(H.matvec(jnp.asarray(x))), M @ x, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(H.diagonal()), np.diag(M), rtol=1e-13, atol=1e-11)
+
+
+@pytest.mark.parametrize("pinned", [False, True])
+@pytest.mark.parametrize("p", [3, 5])
+def test_riccati_factorisation_solves_like_dense_cholesky(pinned, p):
+    """solve_spans(factor_spans(H, D, delta)) = D^-1 (D^-1 H D^-1 + delta I)^-1 D^-1 b (one and
+    several right-hand sides), and the factorisation fails exactly where the shifted matrix is
+    not positive definite (across the shift that makes its smallest eigenvalue zero)."""
+    lay, H, M = _random_hessian(11 + p, p, pinned, 2 + p, definite=False)
+    D = np.sqrt(np.abs(np.diag(M)))
+    Ms = M / D[:, None] / D[None, :]
+    lo = np.linalg.eigvalsh(Ms)[0]
+    assert lo < -1e-3  # (indefinite, so the boundary below is a real test)
+    rng = np.random.default_rng(3)
+    b = rng.normal(size=(lay.n_free, 3))
+    for delta, pd in ((-lo - 1e-6, False), (-lo + 1e-6, True), (-lo + 0.5, True)):
+        F, ok = factor_spans(H, jnp.asarray(D), delta)
+        assert bool(ok) == pd
+        if pd:
+            ref = np.linalg.solve(Ms + delta * np.eye(lay.n_free), b / D[:, None]) / D[:, None]
+            scale = np.max(np.abs(ref))
+            np.testing.assert_allclose(np.asarray(solve_spans(F, jnp.asarray(b))), ref, atol=1e-9 * scale)
+            np.testing.assert_allclose(np.asarray(solve_spans(F, jnp.asarray(b[:, 0]))), ref[:, 0], atol=1e-9 * scale)
+
+
+def test_factorise_picks_the_dense_shift():
+    """The solver's factorise: the same Jacobi scaling and shift for a SpanHessian as for its
+    dense matrix, and the same solution."""
+    lay, H, M = _random_hessian(14, 5, True, 7, definite=False)
+    groups = jnp.arange(lay.n_free)
+    Fs, ds = factorise(H, groups)
+    Fd, dd = factorise(jnp.asarray(M), groups)
+    assert float(ds) == float(dd) > 0
+    b = jnp.asarray(np.random.default_rng(8).normal(size=lay.n_free))
+    xd = solve_factor(Fd, b)
+    np.testing.assert_allclose(np.asarray(solve_factor(Fs, b)), np.asarray(xd), atol=1e-9 * float(jnp.max(jnp.abs(xd))))
+
+
+def test_saddle_direction_of_span_hessians_under_vmap():
+    """The lowest eigenvector of a batch of SpanHessians (the saddle escape under vmap) is that of
+    their dense matrices, member by member; zero where a member is not at a saddle."""
+    batch = [_random_hessian(12, 3, False, s, definite=False) for s in (10, 11)]
+    Hb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[b[1] for b in batch])
+    at = jnp.asarray([True, False])
+    v = jax.vmap(saddle_direction)(at, Hb)
+    ref = np.linalg.eigh(batch[0][2])[1][:, 0]
+    assert abs(abs(float(jnp.dot(v[0], ref))) - 1.0) < 1e-10
+    assert float(jnp.max(jnp.abs(v[1]))) == 0.0
+
+
+@pytest.mark.parametrize("name, ruling", [("spatial", "free"), ("curved", "fixed")])
+def test_structured_derivatives_equal_the_dense_ones(name, ruling):
+    """Gradient, end conditions, their Jacobian and the Hessian (written out) of the structured
+    pass equal ``DarbouxProblem.derivatives`` away from an equilibrium (random state and
+    multipliers), with pinned and free rulings."""
+    scene = examples.EXAMPLES[name]()
+    data = scene_data(scene)
+    P = make_darboux_problem(js.Discretisation(14), js.Model(clamp_ruling=ruling))
+    control, _ = P.initial_state(data)
+    rng = np.random.default_rng(4)
+    z = P.compress(control, data) + 0.05 * jnp.asarray(rng.normal(size=P.n_free))
+    lam = jnp.asarray(rng.normal(size=P.n_constraints))
+    g, c, H, C = P.derivatives(z, data, lam, 1e4)
+    g2, c2, Hs, C2 = P.structured_derivatives(z, data, lam, 1e4)
+    scale = float(jnp.max(jnp.abs(H)))
+    np.testing.assert_allclose(np.asarray(g2), np.asarray(g), atol=1e-12 * float(jnp.max(jnp.abs(g))))
+    np.testing.assert_allclose(np.asarray(c2), np.asarray(c), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(C2), np.asarray(C), atol=1e-13)
+    np.testing.assert_allclose(np.asarray(Hs.dense()), np.asarray(H), atol=1e-13 * scale)
+    np.testing.assert_allclose(np.asarray(Hs.diagonal()), np.asarray(jnp.diag(H)), atol=1e-13 * scale)
