@@ -1,6 +1,6 @@
 """Cost of a Newton iteration and of a solve against the number of control values (issue 5, 5).
 
-    python experiments/cost_growth.py [--max 640] [--solve-max 160] [--dense-max 640]
+    python experiments/cost_growth.py [--max 640] [--solve-max 640] [--dense-max 640] [--figure PATH]
 
 Darboux formulation (the full model, ``Model()``), degree 5, for n control values per field (2n
 unknowns), at the planar example's start state, warm medians of 5, with the Hessian written out
@@ -16,16 +16,20 @@ dense (``DarbouxProblem.derivatives``, dense Cholesky) and kept in its structure
   gradient      the gradient of the augmented Lagrangian by autodiff (one pass through the
                 integrator; the line search's cost driver is the objective)
 
-and, for n <= --solve-max, the whole warm solve of the planar example with the full model (its
-iterations; the solve includes the end-of-solve diagnostics, three dense eigenproblems of the
-Hessian, O(n^3), and the dense Hessian the Solution reports).  Prints a table and the log-log
-slopes over the three largest n; docs/benchmark.md keeps them.
+and, for n <= --solve-max, the whole warm solve of the planar example with the full model (what
+``js.solve`` picks: the structured iteration from ``_solve.STRUCTURED_MIN_CONTROL`` values on),
+its iterations, and the part of it spent in the end-of-solve Hessian diagnostics (condition
+number and stability eigenvalue: three dense symmetric eigenproblems, O(n^3), timed alone on the
+solution's Hessian).  Prints a table and the log-log slopes over the three largest n, and draws
+the chart docs/benchmark.md shows (--figure, default docs/figures/cost_growth.png).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import time
 
 import jax
@@ -36,6 +40,7 @@ import jaxstrip as js
 from jaxstrip import examples
 from jaxstrip._darboux import make_darboux_problem
 from jaxstrip._solution import scene_data
+from jaxstrip._solve import _hessian_diagnostics
 from jaxstrip._solver import factorise, kkt_newton_minimise, kkt_solve
 
 
@@ -60,9 +65,10 @@ def iteration_time(P, z, data, structured, repeat):
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--max", type=int, default=640)
-    ap.add_argument("--solve-max", type=int, default=160)
+    ap.add_argument("--solve-max", type=int, default=640)
     ap.add_argument("--dense-max", type=int, default=640)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--figure", default=os.path.join(os.path.dirname(__file__), "..", "docs", "figures", "cost_growth.png"))
     args = ap.parse_args(argv)
     scene = examples.planar()
     data = scene_data(scene)
@@ -96,34 +102,83 @@ def main(argv=None):
                            median(lambda: step(H, C, g, c), args.repeat),
                            iteration_time(P, z, data, kind == "structured", args.repeat))
         t_g = median(lambda: grad(z, data, lam, 1e4), args.repeat)
-        t_s, its = nan, 0
+        t_s, t_d, its = nan, nan, 0
         if n <= args.solve_max:
             full = js.Model()  # (the planar example would run the planar reduction by default)
-            js.solve(scene, discretisation=disc, model=full)
+            sol = js.solve(scene, discretisation=disc, model=full)
             t_s = median(lambda: js.solve(scene, discretisation=disc, model=full).energy, repeat=3)
-            its = int(js.solve(scene, discretisation=disc, model=full).stats["iterations"])
+            its = int(sol.stats["iterations"])
+            diag = jax.jit(lambda H, C: _hessian_diagnostics(H, C, P.metric()))
+            t_d = median(lambda: diag(sol.hessian, sol.constraint_jacobian), repeat=3)
         (hd, fd, itd), (hs, fs, its_) = times["dense"], times["structured"]
-        rows.append((n, hd, fd, itd, hs, fs, its_, t_g))
+        rows.append((n, hd, fd, itd, hs, fs, its_, t_g, t_s, t_d, its))
         ms = lambda t: "—" if np.isnan(t) else f"{1e3 * t:.2f}"  # noqa: E731
         line = (f"| {n} | {2 * n} | {ms(hd)} | {ms(hs)} | {ms(fd)} | {ms(fs)} | {ms(itd)} | {ms(its_)} | {ms(t_g)} | "
-                + (f"{1e3 * t_s:.0f} | {its} |" if its else "— | — |"))
+                + (f"{1e3 * t_s:.0f} | {1e3 * t_d:.0f} | {its} |" if its else "— | — | — |"))
         table.append(line)
         print(line, flush=True)
     r = np.array(rows, dtype=float)
     names = ["derivatives dense", "factor dense", "iteration dense", "derivatives structured",
-             "factor structured", "iteration structured", "gradient"]
+             "factor structured", "iteration structured", "gradient", "solve", "Hessian diagnostics"]
     header = ["| n per field | unknowns | derivatives dense (ms) | derivatives structured (ms) | "
               "factor + KKT solve dense (ms) | structured (ms) | iteration dense (ms) | iteration structured (ms) | "
-              "gradient (ms) | warm solve (ms) | iterations |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "gradient (ms) | warm solve (ms) | of it Hessian diagnostics (ms) | iterations |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + table))
     parts = []
+    # Columns: n, the seven timings of ``names``, solve, its diagnostics, and (last) the solve less
+    # its diagnostics (the iteration count is dropped).
+    r = np.column_stack([r[:, :10], r[:, 8] - r[:, 9]])
+    names.append("solve less Hessian diagnostics")
     for k, name in enumerate(names, start=1):
         ok = np.isfinite(r[:, k]) & (r[:, k] > 0)
         if ok.sum() >= 2:
             x, y = np.log(r[ok, 0][-3:]), np.log(r[ok, k][-3:])
             parts.append(f"{name} {np.polyfit(x, y, 1)[0]:.2f}")
     print("log-log slopes over the three largest n: " + ", ".join(parts))
+    if args.figure:
+        draw(r, args.figure)
     return 0
+
+
+def draw(r, path):
+    """Time per Newton iteration (dense and structured) and per solve against n, log-log, with a
+    slope-1 guide; written atomically (a temporary file, then a rename)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = r[:, 0]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    ax = axes[0]
+    ax.loglog(n, 1e3 * r[:, 3], "o-", label="dense Hessian, dense Cholesky")
+    ax.loglog(n, 1e3 * r[:, 6], "s-", label="structured Hessian, Riccati recursion")
+    ax.loglog(n, 1e3 * r[-1, 6] * n / n[-1], "k:", label="slope 1")
+    ax.loglog(n, 1e3 * r[-1, 3] * (n / n[-1]) ** 2, "k--", lw=0.8, label="slope 2")
+    ax.set(xlabel="control values per field n", ylabel="time per Newton iteration (ms)", title="one iteration")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    ok = np.isfinite(r[:, 8])
+    if ok.any():
+        ax.loglog(n[ok], 1e3 * r[ok, 8], "o-", label="warm solve (js.solve)")
+        ax.loglog(n[ok], 1e3 * r[ok, 10], "s-", label="less its Hessian diagnostics")
+        ax.loglog(n[ok], 1e3 * r[ok, 9], "^-", label="Hessian diagnostics (dense eigenproblems)")
+        last = np.flatnonzero(ok)[-1]
+        ax.loglog(n, 1e3 * r[last, 10] * n / n[last], "k:", label="slope 1")
+    ax.set(xlabel="control values per field n", ylabel="time (ms)", title="one solve (planar example, full model)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(os.path.abspath(path)))
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
