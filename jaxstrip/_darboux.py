@@ -64,6 +64,9 @@ MIN_PREBEND = 0.5
 # buckled strip).  Scenes that do need a loop (coincident clamps: the ring) still get one.
 # Planar scenes only (the planar reduction's arc fit and the planar case of the Darboux fit).
 LOOP_PENALTY = 0.1
+# From this many control values per field on, the splines are evaluated locally
+# (``DarbouxProblem.local_basis``); the same threshold as the structured Hessian's.
+LOCAL_BASIS_MIN_CONTROL = 48
 
 
 def loop_penalty(c):
@@ -153,6 +156,13 @@ class DarbouxProblem:
     def n(self):
         return self.disc.n_control
 
+    @property
+    def local_basis(self):
+        """Evaluate the splines by gathering the p + 1 non-zero basis values per point (O(n)
+        work) instead of contracting dense (points x n) tables (O(n^2), but fewer and faster
+        operations while n is small: about 20% of a warm solve at the default n = 20)."""
+        return self.n >= LOCAL_BASIS_MIN_CONTROL
+
     def layout(self):
         """Index maps of the structured Hessian (``_structured.Layout``)."""
         return make_layout(self.n, self.disc.degree, self.model.clamp_ruling == "fixed")
@@ -206,9 +216,11 @@ class DarbouxProblem:
     def step_transforms(self, control, data):
         """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
         k, a = control
-        # (Local basis values and a gather: O(n) work, where the dense table would be O(n^2).)
-        cols, BL = jnp.asarray(self.step_cols), jnp.asarray(self.step_local)
-        xi = self._twists_of(jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols]), data.kg0)
+        if self.local_basis:
+            cols, BL = jnp.asarray(self.step_cols), jnp.asarray(self.step_local)
+            xi = self._twists_of(jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols]), data.kg0)
+        else:
+            xi = self._twists(jnp.asarray(self.step_basis), k, a, data.kg0)  # (N, 3, 6)
         h = 1.0 / self.n_steps
         return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
 
@@ -286,9 +298,12 @@ class DarbouxProblem:
         return f, x, kn, d0, d0p
 
     def _gauss_fields(self, control):
-        """kappa_n, d0, d0' at the Gauss points (local basis values: O(n))."""
+        """kappa_n, d0, d0' at the Gauss points."""
         k, a = control
         b = self.basis
+        if not self.local_basis:
+            B0, B1 = jnp.asarray(b.values[0]), jnp.asarray(b.values[1])
+            return B0 @ k, B0 @ a, B1 @ a
         cols = jnp.asarray(b.element[:, None] + np.arange(b.degree + 1)[None, :])
         B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
         ac = a[cols]
@@ -311,8 +326,11 @@ class DarbouxProblem:
         """Whether |x| < 1 on a grid of 16 points per span (not only at the Gauss points, so that
         the line search never steps across an edge of regression between them)."""
         _, a = self.expand(z)
-        ac = a[jnp.asarray(self.check_cols)]
-        d0, d0p = jnp.sum(jnp.asarray(self.check_local[0]) * ac, -1), jnp.sum(jnp.asarray(self.check_local[1]) * ac, -1)
+        if self.local_basis:
+            ac = a[jnp.asarray(self.check_cols)]
+            d0, d0p = jnp.sum(jnp.asarray(self.check_local[0]) * ac, -1), jnp.sum(jnp.asarray(self.check_local[1]) * ac, -1)
+        else:
+            d0, d0p = jnp.asarray(self.check_basis[0]) @ a, jnp.asarray(self.check_basis[1]) @ a
         x = _regularity_variable(data, d0, d0p)
         return jnp.max(jnp.abs(x)) < 1.0
 

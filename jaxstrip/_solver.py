@@ -432,14 +432,20 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             # (once the primal problem is solved, the first-order update lam + mu c still applies).
             primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
             lam_new = jnp.where(wild, jnp.where(primal_done, nu0, lam), lam_new)
-            # (The fallback solves under lax.cond: they are rarely needed, and with the structured
-            # factorisation a solve is a recursion over the spans, not a cheap triangular solve.)
-            dz = jax.lax.cond(wild & ~at_saddle, lambda dz: -solve_factor(factor, g), lambda dz: dz, dz)
+            # (With the structured factorisation the rarely needed fallback solves run under
+            # lax.cond: a solve is then a recursion over the spans.  A dense triangular solve is
+            # cheaper than the conditional.)
+            def fallback(pred, dz, rhs):
+                if structured:
+                    return jax.lax.cond(pred, lambda dz: -solve_factor(factor, rhs), lambda dz: dz, dz)
+                return jnp.where(pred, -solve_factor(factor, rhs), dz)
+
+            dz = fallback(wild & ~at_saddle, dz, g)
             # Gradient of the merit function at the new multipliers (grad Phi is affine in lam, mu).
             g_new = g + CM.T @ (lam_new - lam + (mu_merit - mu) * c)
             slope = jnp.dot(g_new, dz)
             # Not a descent direction for the merit function: fall back to the primal Newton step.
-            dz = jax.lax.cond((slope < 0) | at_saddle, lambda dz: dz, lambda dz: -solve_factor(factor, g_new), dz)
+            dz = fallback(~((slope < 0) | at_saddle), dz, g_new)
             slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
             # Phi at the new multipliers, without another evaluation (Phi is affine in lam).
             f1 = jnp.where(jnp.isfinite(f0), f0 + jnp.dot(lam_new - lam, c), jnp.inf)

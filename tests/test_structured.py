@@ -126,3 +126,33 @@ def test_structured_derivatives_equal_the_dense_ones(name, ruling):
     np.testing.assert_allclose(np.asarray(C2), np.asarray(C), atol=1e-13)
     np.testing.assert_allclose(np.asarray(Hs.dense()), np.asarray(H), atol=1e-13 * scale)
     np.testing.assert_allclose(np.asarray(Hs.diagonal()), np.asarray(jnp.diag(H)), atol=1e-13 * scale)
+
+
+def test_local_basis_evaluation_equals_the_dense_tables(monkeypatch):
+    """From ``LOCAL_BASIS_MIN_CONTROL`` values on the splines are evaluated by gathering the
+    non-zero basis values (O(n)); forced here at n = 14, the functional, its gradient, the end
+    conditions, the regularity test and the structured derivatives equal the dense tables'."""
+    from jaxstrip import _darboux
+
+    scene = examples.curved()
+    data = scene_data(scene)
+    P = make_darboux_problem(js.Discretisation(14), js.Model(clamp_ruling="fixed"))
+    control, _ = P.initial_state(data)
+    rng = np.random.default_rng(5)
+    z = P.compress(control, data) + 0.05 * jnp.asarray(rng.normal(size=P.n_free))
+    lam = jnp.asarray(rng.normal(size=P.n_constraints))
+
+    def evaluate():
+        # (A new function each time, so that jit traces it again with the other evaluation.)
+        g, c, H, C = jax.jit(lambda z: P.structured_derivatives(z, data, lam, 1e4))(z)
+        return (P.objective(z, data, lam, 1e4), jax.grad(P.objective)(z, data, lam, 1e4), P.constraints(z, data),
+                P.regular(z, data), P.shape_distance(z, 0.9 * z, data), g, c, H.dense(), C)
+
+    dense = evaluate()
+    assert not P.local_basis
+    monkeypatch.setattr(_darboux, "LOCAL_BASIS_MIN_CONTROL", 1)
+    assert P.local_basis
+    local = evaluate()
+    for a, b in zip(local, dense):
+        a, b = np.asarray(a), np.asarray(b)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(b)))))
