@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 
 import jax
@@ -39,6 +38,7 @@ import numpy as np
 import jaxstrip as js
 from jaxstrip import examples
 from jaxstrip._darboux import make_darboux_problem
+from jaxstrip._plot import _save as save_figure  # atomic: a temporary file, then a rename
 from jaxstrip._solution import scene_data
 from jaxstrip._solve import _hessian_diagnostics
 from jaxstrip._solver import factorise, kkt_newton_minimise, kkt_solve
@@ -170,14 +170,7 @@ def draw(r, path):
     ax.legend(fontsize=8)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(os.path.abspath(path)))
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

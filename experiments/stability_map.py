@@ -68,6 +68,7 @@ import numpy as np
 
 import jaxstrip as js
 from jaxstrip import examples
+from jaxstrip._plot import _save as save_figure  # atomic: a temporary file, then a rename
 
 L = 1.0
 WIDTH = 0.1
@@ -468,14 +469,7 @@ def chart(data, method, path):
 def _save(fig, path):
     path = os.path.abspath(path)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(path))
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    save_figure(fig, path, dpi=100)
 
 
 def tables(data, methods, hard):

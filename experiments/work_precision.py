@@ -34,13 +34,13 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 import time
 
 import numpy as np
 
 import jaxstrip as js
 from jaxstrip import examples
+from jaxstrip._plot import _save as save_figure  # atomic: a temporary file, then a rename
 from jaxstrip.reference import clamped_elastica
 
 LOCAL = js.Model(formulation="local")
@@ -197,14 +197,7 @@ def figure(points, names, path):
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
     path = os.path.abspath(path)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(path))
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     print(f"\nwrote {path}")
 

@@ -435,7 +435,7 @@ class DarbouxProblem:
         the 6 x 6 matrices Q (cross terms) and Sg (psi's curvature in the end pose), and the
         gradient of the end part in the end pose's body velocity, g_twist (6,) (with mu)."""
         k, a = self.expand(z)
-        n, q = self.n, self.disc.degree + 1
+        n = self.n
         cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
         BL = jnp.asarray(self.step_local)  # (N, 3, q)
         ycols = jnp.concatenate([cols, cols + n], axis=1)  # y_j in the full controls (2n)
