@@ -163,6 +163,14 @@ class DarbouxProblem:
         operations while n is small: about 20% of a warm solve at the default n = 20)."""
         return self.n >= LOCAL_BASIS_MIN_CONTROL
 
+    def _at_points(self, dense, local, cols, c):
+        """Spline values sum_i N_i(u) c_i at a set of points: the dense table (..., n) contracted
+        with c, or (``local_basis``) the p + 1 non-zero values ``local`` (..., p + 1) with the
+        control values gathered at their columns ``cols`` (broadcastable to local)."""
+        if self.local_basis:
+            return jnp.sum(jnp.asarray(local) * c[jnp.asarray(cols)], -1)
+        return jnp.asarray(dense) @ c
+
     def layout(self):
         """Index maps of the structured Hessian (``_structured.Layout``)."""
         return make_layout(self.n, self.disc.degree, self.model.clamp_ruling == "fixed")
@@ -216,11 +224,8 @@ class DarbouxProblem:
     def step_transforms(self, control, data):
         """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
         k, a = control
-        if self.local_basis:
-            cols, BL = jnp.asarray(self.step_cols), jnp.asarray(self.step_local)
-            xi = self._twists_of(jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols]), data.kg0)
-        else:
-            xi = self._twists(jnp.asarray(self.step_basis), k, a, data.kg0)  # (N, 3, 6)
+        at_nodes = lambda c: self._at_points(self.step_basis, self.step_local, self.step_cols[:, None, :], c)  # noqa: E731
+        xi = self._twists_of(at_nodes(k), at_nodes(a), data.kg0)  # (N, 3, 6)
         h = 1.0 / self.n_steps
         return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
 
@@ -301,13 +306,9 @@ class DarbouxProblem:
         """kappa_n, d0, d0' at the Gauss points."""
         k, a = control
         b = self.basis
-        if not self.local_basis:
-            B0, B1 = jnp.asarray(b.values[0]), jnp.asarray(b.values[1])
-            return B0 @ k, B0 @ a, B1 @ a
-        cols = jnp.asarray(b.element[:, None] + np.arange(b.degree + 1)[None, :])
-        B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
-        ac = a[cols]
-        return jnp.sum(B0 * k[cols], -1), jnp.sum(B0 * ac, -1), jnp.sum(B1 * ac, -1)
+        cols = b.element[:, None] + np.arange(b.degree + 1)[None, :]
+        return (self._at_points(b.values[0], b.local[0], cols, k), self._at_points(b.values[0], b.local[0], cols, a),
+                self._at_points(b.values[1], b.local[1], cols, a))
 
     def bending_energy(self, z, data):
         """The Wunderlich (or Sadowsky) bending energy alone, units B / L."""
@@ -326,11 +327,7 @@ class DarbouxProblem:
         """Whether |x| < 1 on a grid of 16 points per span (not only at the Gauss points, so that
         the line search never steps across an edge of regression between them)."""
         _, a = self.expand(z)
-        if self.local_basis:
-            ac = a[jnp.asarray(self.check_cols)]
-            d0, d0p = jnp.sum(jnp.asarray(self.check_local[0]) * ac, -1), jnp.sum(jnp.asarray(self.check_local[1]) * ac, -1)
-        else:
-            d0, d0p = jnp.asarray(self.check_basis[0]) @ a, jnp.asarray(self.check_basis[1]) @ a
+        d0, d0p = (self._at_points(self.check_basis[i], self.check_local[i], self.check_cols, a) for i in range(2))
         x = _regularity_variable(data, d0, d0p)
         return jnp.max(jnp.abs(x)) < 1.0
 

@@ -394,7 +394,7 @@ STRUCTURED_MIN_CONTROL = 48
 
 
 def _structured(problem, method, constraints, stationary):
-    return (isinstance(problem, DarbouxProblem) and hasattr(problem, "structured_derivatives") and method == "newton"
+    return (isinstance(problem, DarbouxProblem) and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary
             and problem.disc.n_control >= STRUCTURED_MIN_CONTROL)
 

@@ -299,35 +299,35 @@ def factorise(H, groups):
     Hs = H / D[:, None] / D[None, :]
     eye = jnp.eye(H.shape[0], dtype=H.dtype)
 
+    def attempt(delta):
+        L = jnp.linalg.cholesky(Hs + delta * eye)
+        return L, jnp.all(jnp.isfinite(L))
+
+    L, delta = _smallest_shift(attempt, H.dtype)
+    return (L, D), delta
+
+
+def _smallest_shift(attempt, dtype):
+    """(factor, delta) of the first delta in {0, 1e-10, 1e-9, ...} (at most 20 shifts) for which
+    ``attempt(delta) -> (factor, ok)`` succeeds."""
+
     def cond(c):
         return (~c[1]) & (c[2] < 20)
 
     def body(c):
         _, _, k, delta = c
         delta = jnp.where(delta == 0, 1e-10, 10.0 * delta)
-        L = jnp.linalg.cholesky(Hs + delta * eye)
-        return L, jnp.all(jnp.isfinite(L)), k + 1, delta
+        F, ok = attempt(delta)
+        return F, ok, k + 1, delta
 
-    L0 = jnp.linalg.cholesky(Hs)
-    L, ok, _, delta = jax.lax.while_loop(cond, body, (L0, jnp.all(jnp.isfinite(L0)), jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
-    return (L, D), delta
+    F0, ok0 = attempt(jnp.asarray(0.0, dtype))
+    F, _, _, delta = jax.lax.while_loop(cond, body, (F0, ok0, jnp.asarray(0), jnp.asarray(0.0, dtype)))
+    return F, delta
 
 
 def _factorise_spans(H, groups):
     D = _jacobi(H.diagonal(), groups)
-
-    def cond(c):
-        return (~c[1]) & (c[2] < 20)
-
-    def body(c):
-        _, _, k, delta = c
-        delta = jnp.where(delta == 0, 1e-10, 10.0 * delta)
-        F, ok = factor_spans(H, D, delta)
-        return F, ok, k + 1, delta
-
-    F0, ok0 = factor_spans(H, D, jnp.asarray(0.0, H.dtype))
-    F, _, _, delta = jax.lax.while_loop(cond, body, (F0, ok0, jnp.asarray(0), jnp.asarray(0.0, H.dtype)))
-    return F, delta
+    return _smallest_shift(lambda delta: factor_spans(H, D, delta), H.dtype)
 
 
 def second_order_zeros(problem, structured, n, dtype):

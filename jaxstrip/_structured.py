@@ -80,10 +80,6 @@ class Layout:
     def to_free(self, v):
         return v[self.interleaved]
 
-    def from_problem(self, x):
-        """Full values in the problem's order (2n, ...) ([kappa_n, d0]) -> interleaved."""
-        return jnp.reshape(jnp.swapaxes(jnp.reshape(x, (2, self.n) + x.shape[1:]), 0, 1), x.shape)
-
 
 @functools.lru_cache(maxsize=64)
 def make_layout(n: int, p: int, pinned_ends: bool) -> Layout:
