@@ -132,6 +132,13 @@ class DarbouxProblem:
     check_local: np.ndarray  # (2, M, p + 1): the non-zero entries of check_basis
     check_cols: np.ndarray  # (M, p + 1): their columns
     free_full: np.ndarray  # (n_free,): index of each free unknown in the full controls (kappa_n, d0)
+    # The diagnostics' sampling of the pose on the check grid (``sampled_poses``): for each grid
+    # point its integration step, the partial step's length, and the basis at the partial step's
+    # Magnus nodes (values, and their derivative in the grid point's s), dense and local.
+    sample_step: np.ndarray = None  # (M,)
+    sample_h: np.ndarray = None  # (M,)
+    sample_basis: np.ndarray = None  # (2, M, 3, n)
+    sample_local: np.ndarray = None  # (2, M, 3, p + 1)
     # Load control of the end clamp (``Scene(end_force=...)``): five end conditions (orientation,
     # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
     loaded: bool = False
@@ -167,6 +174,8 @@ class DarbouxProblem:
         """Spline values sum_i N_i(u) c_i at a set of points: the dense table (..., n) contracted
         with c, or (``local_basis``) the p + 1 non-zero values ``local`` (..., p + 1) with the
         control values gathered at their columns ``cols`` (broadcastable to local)."""
+        if c is None:  # (a function of the control values, for several of them at the same points)
+            return lambda c: self._at_points(dense, local, cols, c)
         if self.local_basis:
             return jnp.sum(jnp.asarray(local) * c[jnp.asarray(cols)], -1)
         return jnp.asarray(dense) @ c
@@ -238,16 +247,37 @@ class DarbouxProblem:
         x = jnp.concatenate([data.p0[None], data.p0 + pc @ F0.T])
         return F, x
 
-    def end_pose(self, control, data):
-        """Frame and position at s = 1 (a tree reduction of the step transforms)."""
+    def end_transform(self, control, data):
+        """The end pose (R, p) in the start clamp's axes: a tree reduction of the step transforms.
+        It depends on the unknowns and the reference curvature only, not on the clamp poses."""
         R, p = self.step_transforms(control, data)
         while R.shape[0] > 1:  # static shapes: pairwise products, log2(N) levels
             if R.shape[0] % 2:
                 R = jnp.concatenate([R, jnp.eye(3, dtype=R.dtype)[None]])
                 p = jnp.concatenate([p, jnp.zeros((1, 3), p.dtype)])
             R, p = compose((R[0::2], p[0::2]), (R[1::2], p[1::2]))
+        return R[0], p[0]
+
+    def end_pose(self, control, data):
+        """Frame and position at s = 1."""
+        R, p = self.end_transform(control, data)
         F0 = frame_matrix(data.t0, data.e0)
-        return F0 @ R[0], data.p0 + F0 @ p[0]
+        return F0 @ R, data.p0 + F0 @ p
+
+    def pose_objective(self, z, data, lam, mu):
+        """The part of ``objective`` that depends on the clamp poses, as a function of the scene
+        data at the unknowns z: lam . c + mu/2 |c|^2 + the load potential (the energy and the
+        regularity test depend on the width and the reference curvature only).  The end
+        transform is integrated once, outside the returned function, so that derivatives in the
+        poses (the reactions) do not differentiate through the integrator."""
+        R, p = self.end_transform(self.expand(z), data)
+
+        def f(d):
+            F0 = frame_matrix(d.t0, d.e0)
+            c, load = self._end_terms(F0 @ R, d.p0 + F0 @ p, d)
+            return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
+
+        return f
 
     def poses_at(self, control, data, s):
         """Frames (m, 3, 3) and positions (m, 3) at arc lengths s (m,) in [0, 1]: the pose at the
@@ -264,6 +294,30 @@ class DarbouxProblem:
         R, p = se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], hs[:, None]))
         Fj = F[j]
         return Fj @ R, x[j] + jnp.einsum("mij,mj->mi", Fj, p)
+
+    def sampled_poses(self, control, data):
+        """Frames and positions (M, 3, 3), (M, 3) on the check grid (16 points per span), and their
+        derivatives in s: ``poses_at`` at the grid and its forward-mode derivative along s, with
+        the grid's basis tables computed once (``make_darboux_problem``).  The derivatives are
+        those of the integrated poses (the partial Magnus step differentiated in its length and
+        nodes), not the ODE's right-hand side, so the pointwise residuals built from them measure
+        the integration error.  Also returns the node poses (``node_poses``)."""
+        k, a = control
+        F, x = self.node_poses(control, data)
+        j = jnp.asarray(self.sample_step)
+        cols = jnp.asarray(self.step_cols)[j][:, None, :]
+        B, dB = (self._at_points(self.sample_basis[i], self.sample_local[i], cols, None) for i in range(2))
+
+        def partial(kn, d0, hs):
+            xi = self._twists_of(kn, d0, data.kg0)
+            return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], hs[:, None]))
+
+        (R, p), (dR, dp) = jax.jvp(partial, (B(k), B(a), jnp.asarray(self.sample_h)),
+                                   (dB(k), dB(a), jnp.ones(j.shape[0], k.dtype)))
+        Fj = F[j]
+        rot = lambda A: jnp.einsum("mij,mjk->mik", Fj, A)  # noqa: E731
+        move = lambda v: jnp.einsum("mij,mj->mi", Fj, v)  # noqa: E731
+        return (rot(R), x[j] + move(p)), (rot(dR), move(dp)), (F, x)
 
     # ------------------------------------------------------------------ functional
     def constraints(self, z, data):
@@ -334,8 +388,18 @@ class DarbouxProblem:
     def objective(self, z, data, lam, mu):
         """Augmented Lagrangian  Phi = Xi + regularisation (- f . gamma(1) under load control)
         + lam . c + mu/2 |c|^2  (+inf where the strip has an edge of regression)."""
-        c = self.constraints(z, data)
-        phi = self.energy(z, data) + self.load_potential(z, data) + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
+        return self.objective_and_constraints(z, data, lam, mu)[0]
+
+    def objective_and_constraints(self, z, data, lam, mu):
+        """``objective`` and the end conditions c from one integration."""
+        c, load = self._end_terms(*self.end_pose(self.expand(z), data), data)
+        return self.objective_from(z, data, lam, mu, c, load), c
+
+    def objective_from(self, z, data, lam, mu, c, load=None):
+        """``objective`` from the end conditions c (and the load potential) of z, without
+        integrating; ``load=None``: no load (a clamped end)."""
+        load = jnp.zeros((), z.dtype) if load is None else load
+        phi = self.energy(z, data) + load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
         return jnp.where(self.regular(z, data), phi, jnp.inf)
 
     def lagrangian(self, z, data, lam):
@@ -651,7 +715,20 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     step_local = np.take_along_axis(step_basis, np.broadcast_to(step_cols[:, None, :], (n_steps, 3, p + 1)), axis=2)
     assert np.allclose(np.abs(step_basis).sum(axis=2), np.abs(step_local).sum(axis=2))
     free_full = np.concatenate([np.arange(n), n + interior_d0])
-    return DarbouxProblem(check_basis=check_basis, step_local=step_local, step_cols=step_cols, free_full=free_full,
+    # The diagnostics' sampling (``sampled_poses``): grid point s = s_j + h, nodes s_j + h c_k,
+    # whose s-derivative is c_k.
+    sample_step = np.clip(np.floor(grid * n_steps).astype(int), 0, n_steps - 1)
+    sample_h = grid - sample_step / n_steps
+    sample_nodes = sample_step[:, None] / n_steps + sample_h[:, None] * MAGNUS_NODES[None, :]
+    sample_basis = np.stack([_design(basis.knots, p, sample_nodes.ravel(), 0).reshape(len(grid), 3, n),
+                             _design(basis.knots, p, sample_nodes.ravel(), 1).reshape(len(grid), 3, n)
+                             * MAGNUS_NODES[None, :, None]])
+    sample_cols = step_cols[sample_step]
+    sample_local = np.take_along_axis(sample_basis, np.broadcast_to(sample_cols[None, :, None, :], (2, len(grid), 3, p + 1)),
+                                      axis=3)
+    assert np.allclose(np.abs(sample_basis).sum(axis=3), np.abs(sample_local).sum(axis=3))
+    return DarbouxProblem(sample_step=sample_step, sample_h=sample_h, sample_basis=sample_basis, sample_local=sample_local,
+        check_basis=check_basis, step_local=step_local, step_cols=step_cols, free_full=free_full,
         check_local=check_local, check_cols=check_cols, disc=disc, model=model, basis=basis, substeps=substeps, n_free=n_free, n_constraints=5 if loaded else 6,
         groups=np.arange(n_free), step_basis=step_basis, loaded=bool(loaded),
     )

@@ -13,7 +13,7 @@ import numpy as np
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import frame_matrix, rotation_matrix
-from ._darboux import DarbouxProblem, make_darboux_problem
+from ._darboux import DarbouxProblem, _regularity_variable, make_darboux_problem
 from ._planar import PlanarProblem, is_planar, make_planar_problem, planar_equilibrium
 from ._problem import Problem, SceneData, make_problem
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
@@ -48,10 +48,15 @@ def _reactions(problem: Problem, z, data, lam, mu):
     Under load control the objective is the total potential: its derivative in the end clamp's
     position is the clamp's reaction across the force (it slides freely along it), and the force on
     the strip at the end is that plus the applied force; the start clamp's force balances both."""
+    # (The Darboux formulation: only the end conditions and the load see the poses, through the
+    # end transform integrated once.)
+    at = problem.pose_objective(z, data, lam, mu) if hasattr(problem, "pose_objective") else \
+        (lambda d: problem.objective(z, d, lam, mu))
+
     def f(p0, p1, w0, w1):
         d = _rotate_frame(_rotate_frame(data, "start", w0), "end", w1)
         d = dataclasses.replace(d, p0=d.p0 + p0, p1=d.p1 + p1)
-        return problem.objective(z, d, lam, mu)
+        return at(d)
 
     zero = jnp.zeros(3)
     f0, f1, m0, m1 = jax.grad(f, argnums=(0, 1, 2, 3))(zero, zero, zero, zero)
@@ -110,20 +115,18 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
     differentiating the sampled pose in s (they vanish by construction up to the integration
     error), the second clamp's closure error, and the regularity margin."""
     control = problem.expand(z)
-    s = jnp.linspace(0.0, 1.0, 16 * problem.basis.n_elem + 1)
-
-    # Each pose depends only on its own s, so one forward-mode pass with unit tangents gives all
-    # the s-derivatives (the integration nodes are computed once, not once per point).
-    (F, x), (dF, dx) = jax.jvp(lambda ss: problem.poses_at(control, data, ss), (s,), (jnp.ones_like(s),))
-    ev = problem.evaluate(control, data, s)
-    d0, d0p = ev["d0"], ev["d0_prime"]
+    (F, x), (dF, dx), (Fn, xn) = problem.sampled_poses(control, data)
+    _, a = control
+    d0, d0p = (problem._at_points(problem.check_basis[i], problem.check_local[i], problem.check_cols, a) for i in range(2))
     t, e, dt, de = F[:, :, 0], F[:, :, 1], dF[:, :, 0], dF[:, :, 1]
     speed = jnp.linalg.norm(dx, axis=1)
     d = d0[:, None] * t + e
     dd = d0p[:, None] * t + d0[:, None] * dt + de
     dev = jnp.abs(jnp.einsum("mi,mi->m", t, jnp.cross(d, dd)))
     kg = jnp.einsum("mi,mi->m", dt, e) / speed
-    c = problem.constraints(z, data)
+    # (The end conditions at the last integration node: the solver's c, composed in another order.)
+    c = problem._end_terms(Fn[-1], xn[-1], data)[0]
+    regularity = _regularity_variable(data, d0, d0p)
     return dict(
         stretch=jnp.asarray(0.0),  # arc length is the integration variable: s(1) = 1 exactly
         speed_deviation=jnp.max(jnp.abs(speed - 1.0)),
@@ -131,7 +134,7 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
         geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
         clamp_closure=jnp.max(jnp.abs(c)),
         end_pose_error=_end_pose_error(problem, F[-1], x[-1], data),
-        regularity_margin=1.0 - jnp.max(jnp.abs(ev["regularity"])),
+        regularity_margin=1.0 - jnp.max(jnp.abs(regularity)),
         **_hessian_diagnostics(H, C, problem.metric()),
     )
 
@@ -146,7 +149,11 @@ def _end_pose_error(problem, F_end, x_end, data):
     if getattr(problem, "loaded", False):
         d = d - jnp.dot(d, data.a1) * data.a1
     R = frame_matrix(data.t1, data.e1).T @ F_end
-    angle = jnp.arccos(jnp.clip(0.5 * (jnp.trace(R) - 1.0), -1.0, 1.0))
+    # (atan2 of sin and cos: arccos of the trace alone resolves angles only down to 2e-8.)
+    A = R - R.T
+    s2 = A[2, 1] ** 2 + A[0, 2] ** 2 + A[1, 0] ** 2
+    sin = jnp.where(s2 > 0, 0.5 * jnp.sqrt(jnp.where(s2 > 0, s2, 1.0)), 0.0)  # (double where: safe gradient at 0)
+    angle = jnp.arctan2(sin, 0.5 * (jnp.trace(R) - 1.0))
     return jnp.maximum(jnp.linalg.norm(d), angle)
 
 

@@ -278,6 +278,21 @@ class _KKT(NamedTuple):
     shifted: jax.Array
 
 
+class _Search(NamedTuple):
+    """The line search of ``kkt_newton_minimise``: mode (0, 1 the two senses of a saddle
+    direction, 2 the full step, 3 its second-order correction, 4 backtracking, -1 done), the step
+    length a, the direction dz, the correction soc, Phi at the point that goes with a, Phi at
+    z + v (mode 0), and the number of halvings k."""
+
+    mode: jax.Array
+    a: jax.Array
+    dz: jax.Array
+    soc: jax.Array
+    fa: jax.Array
+    fp: jax.Array
+    k: jax.Array
+
+
 def _jacobi(diag, groups):
     dH = jnp.abs(diag)
     n_groups = dH.shape[0]
@@ -378,11 +393,20 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
     # rejects good steps when the constraints are strongly nonlinear (the Maratos effect).
     mu_merit = mu * problem.merit_scale
 
-    def phi(z, lam):
-        v = problem.objective(z, data, lam, mu_merit)
-        return jnp.where(jnp.isfinite(v), v, jnp.inf)
+    def evaluate(z, lam):
+        """Phi (inf where not finite) and c at a trial point: the one place where the iteration
+        evaluates the functional (one integration for the Darboux formulation; every trial point
+        of the line search goes through it, so that it is compiled once)."""
+        if hasattr(problem, "objective_and_constraints"):
+            v, c = problem.objective_and_constraints(z, data, lam, mu_merit)
+        else:
+            v, c = problem.objective(z, data, lam, mu_merit), problem.constraints(z, data)
+        return jnp.where(jnp.isfinite(v), v, jnp.inf), c
 
     grad = jax.grad(problem.objective)
+    # Phi at the iterate from the end conditions its derivatives have already integrated
+    # (clamped ends: the load potential of load control needs the end position itself).
+    from_c = hasattr(problem, "objective_from") and not getattr(problem, "loaded", False)
 
     def cond(s):
         return (s.result == -1) & (s.steps < max_steps)
@@ -397,7 +421,11 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             g = grad(z, data, lam, mu)
             c = problem.constraints(z, data)
             H, C = problem.hessian_and_jacobian(z, data, lam, mu)
-        f0 = phi(z, lam)
+        if from_c:
+            f0 = problem.objective_from(z, data, lam, mu_merit, c)
+            f0 = jnp.where(jnp.isfinite(f0), f0, jnp.inf)
+        else:
+            f0 = evaluate(z, lam)[0]
         gnorm = jnp.max(jnp.abs(g))
         cmax = jnp.max(jnp.abs(c))
         done = (gnorm <= gtol * jnp.maximum(1.0, jnp.abs(f0))) & (cmax <= ctol)
@@ -412,16 +440,11 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             # KKT conditions with the new multipliers lam + dnu (the mu terms cancel).
             lam_new = lam + dnu
 
-            # Saddle of Phi (negative curvature, stationary): step along the most negative eigenvector.
+            # Saddle of Phi (negative curvature, stationary): step along the most negative
+            # eigenvector, in the sense (tried both ways in the search below) that lowers Phi.
             at_saddle = (delta > 0) & (gnorm < 1e-6) & (cmax < 1e-6)
-
-            def curvature_step(_):
-                v = saddle_direction(at_saddle, H)  # (under vmap: decomposed only if a member is at a saddle)
-                v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
-                fp, fm = phi(z + v, lam), phi(z - v, lam)
-                return jnp.where(fm < fp, -v, v)
-
-            dz = jax.lax.cond(at_saddle, curvature_step, lambda _: dz, None)
+            v = saddle_direction(at_saddle, H)  # (zero unless at a saddle; under vmap: decomposed only if a member is)
+            v = v * 0.05 / jnp.maximum(jnp.linalg.norm(v), 1e-300)
             lam_new = jnp.where(at_saddle, lam, lam_new)
             # Dual safeguard: a multiplier step far larger than the multipliers themselves comes from a
             # nearly rank-deficient constraint Jacobian (flat states) and would make the merit function
@@ -456,31 +479,39 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             def accept(a, fa):
                 return (fa <= f1 + 1e-4 * a * slope) | (roundoff & jnp.isfinite(fa) & (a == 1.0))
 
-            def ls_cond(cc):
-                a, fa, k = cc
-                return (~accept(a, fa)) & (k < 40)
+            # The search, one trial point per pass (``_Search``): at a saddle z + v and z - v
+            # (modes 0, 1; then the better one is the step); the full step (2); where that is
+            # rejected because the constraints curve away from their linearisation (the Maratos
+            # effect: the end-clamp conditions are rotations), the second-order correction (3,
+            # Nocedal & Wright, sec. 18.3): z + dz projected back towards c = 0 with the same
+            # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz); else backtracking (4), halving the
+            # step up to 40 times.
+            def search_body(t):
+                x = jnp.where(t.mode == 0, v, jnp.where(t.mode == 1, -v, jnp.where(
+                    t.mode == 2, t.dz, jnp.where(t.mode == 3, t.dz + t.soc, t.a * t.dz))))
+                f, c_x = evaluate(z + x, lam_new)
+                full_ok = accept(1.0, f)
+                # (The correction's solve only where the full step is rejected.)
+                soc = jax.lax.cond((t.mode == 2) & ~full_ok,
+                                   lambda c_x: kkt_solve(factor, C, m, jnp.zeros_like(g), c_x)[0],
+                                   lambda c_x: t.soc, c_x)
+                use_soc = (t.mode == 3) & full_ok & jnp.all(jnp.isfinite(t.soc))
+                dz_next = jnp.where(t.mode == 1, jnp.where(f < t.fp, -v, v), jnp.where(use_soc, t.dz + t.soc, t.dz))
+                halved = (t.mode == 4) & ~accept(t.a, f) & (t.k < 40)
+                mode = jnp.where(t.mode <= 1, t.mode + 1, jnp.where(
+                    t.mode == 2, jnp.where(full_ok, -1, 3), jnp.where(
+                        t.mode == 3, jnp.where(use_soc, -1, 4), jnp.where(halved, 4, -1))))
+                a = jnp.where((t.mode == 3) & ~use_soc, 0.5, jnp.where(halved, 0.5 * t.a, t.a))
+                k = jnp.where((t.mode == 3) & ~use_soc, 1, jnp.where(halved, t.k + 1, t.k))
+                # The value that goes with a: the accepted point's, or (backtracking) the last one's.
+                fa = jnp.where(t.mode == 3, jnp.where(use_soc, f, t.fa), f)
+                return _Search(mode, a, dz_next, soc, fa, jnp.where(t.mode == 0, f, t.fp), k)
 
-            def ls_body(cc):
-                a, _, k = cc
-                a = 0.5 * a
-                return a, phi(z + a * dz, lam_new), k + 1
-
-            # Second-order correction (Nocedal & Wright, sec. 18.3): when the full step is rejected
-            # because the constraints curve away from their linearisation (the Maratos effect: the
-            # end-clamp conditions are rotations), project z + dz back towards c = 0 with the same
-            # factorisation, dz_soc = -H^-1 C^T S^-1 c(z + dz), and try that before backtracking.
-            # (Only evaluated where the full step is rejected; under vmap both branches run.)
-            f_full = phi(z + dz, lam_new)
-
-            def correction(dz):
-                c_full = problem.constraints(z + dz, data)
-                dz_soc, _ = kkt_solve(factor, C, m, jnp.zeros_like(g), c_full)
-                f_soc = phi(z + dz + dz_soc, lam_new)
-                use_soc = accept(1.0, f_soc) & jnp.all(jnp.isfinite(dz_soc))
-                return jnp.where(use_soc, dz + dz_soc, dz), jnp.where(use_soc, f_soc, f_full)
-
-            dz, f_first = jax.lax.cond(accept(1.0, f_full), lambda dz: (dz, f_full), correction, dz)
-            a, fa, _ = jax.lax.while_loop(ls_cond, ls_body, (jnp.asarray(1.0), f_first, jnp.asarray(0)))
+            zero = jnp.zeros_like(dz)
+            t = jax.lax.while_loop(lambda t: t.mode >= 0, search_body, _Search(
+                jnp.where(at_saddle, 0, 2), jnp.asarray(1.0, dz.dtype), dz, zero, jnp.asarray(jnp.inf, dz.dtype),
+                jnp.asarray(jnp.inf, dz.dtype), jnp.asarray(0)))
+            a, fa, dz = t.a, t.fa, t.dz
             ls_ok = accept(a, fa)
             tiny = (jnp.max(jnp.abs(a * dz)) < 1e-14 * jnp.maximum(1.0, jnp.max(jnp.abs(z)))) & \
                    (gnorm < 1e3 * gtol) & (cmax < 1e3 * ctol)
@@ -714,7 +745,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     Solution's), and the re-solve at h = 0 is skipped: the first stage predicts from it at once.
     It would only evaluate the same derivatives again (a third of an incremental solve's time).
     """
-    grad = jax.grad(problem.objective)
+    def grad_and_constraints(z, d, lam, mu):
+        if hasattr(problem, "objective_and_constraints"):  # (one integration for both)
+            return jax.grad(lambda z: problem.objective_and_constraints(z, d, lam, mu), has_aux=True)(z)
+        return jax.grad(problem.objective)(z, d, lam, mu), problem.constraints(z, d)
 
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
@@ -738,13 +772,15 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # Phi's Hessian is not, and its tangent leans towards the branch the clamps' rotation
         # selects, so the continuation picks the branch connected to the unstressed strip.
         eps = 1e-7
-        d_eps = interpolate_data(data0, data, s.h + eps)
-        d_h = interpolate_data(data0, data, s.h)
-        dg = (grad(st.z, d_eps, st.lam, st.mu) - grad(st.z, d_h, st.lam, st.mu)) / eps
+        # (Both ends of the difference in one batched evaluation: compiled once.)
+        pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), interpolate_data(data0, data, s.h + eps),
+                            interpolate_data(data0, data, s.h))
+        gs, cs = jax.vmap(lambda d: grad_and_constraints(st.z, d, st.lam, st.mu))(pair)
+        dg = (gs[0] - gs[1]) / eps
         if problem.solve_start:
             # Regular start (no bifurcation at the start state): the tangent of the full KKT
             # system, which also moves the multipliers and keeps the constraints linearised.
-            dc = (problem.constraints(st.z, d_eps) - problem.constraints(st.z, d_h)) / eps
+            dc = (cs[0] - cs[1]) / eps
             dz, dnu = kkt_solve(st.factor, st.jacobian, problem.constraint_weights(), dg, dc)
         else:
             dz, dnu = -solve_factor(st.factor, dg), jnp.zeros_like(st.lam)
