@@ -41,7 +41,7 @@ import numpy as np
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
 from ._geometry import frame_matrix, rotation_log, rotation_quaternion
-from ._lie import MAGNUS_NODES, compose, magnus6, se3_exp
+from ._lie import MAGNUS_NODES, Jet, compose, exp_pairing_derivatives, jet_bracket, magnus6, se3_exp
 from ._scene import Discretisation, Model
 from ._structured import SpanHessian, make_layout
 
@@ -83,6 +83,13 @@ _SE3_GENERATORS = np.zeros((6, 4, 4))
 for _i, (_r, _c) in enumerate(((2, 1), (0, 2), (1, 0))):
     _SE3_GENERATORS[_i, _r, _c], _SE3_GENERATORS[_i, _c, _r] = 1.0, -1.0
     _SE3_GENERATORS[3 + _i, _i, 3] = 1.0
+
+
+def _se3_matrix(xi):
+    """exp of twists (..., 6) as (..., 4, 4) matrices."""
+    R, p = se3_exp(xi)
+    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], dtype=R.dtype), R.shape[:-2] + (1, 4))
+    return jnp.concatenate([jnp.concatenate([R, p[..., None]], -1), bottom], -2)
 
 
 def rotation_condition(R):
@@ -392,8 +399,12 @@ class DarbouxProblem:
 
     def objective_and_constraints(self, z, data, lam, mu):
         """``objective`` and the end conditions c from one integration."""
-        c, load = self._end_terms(*self.end_pose(self.expand(z), data), data)
+        c, load = self.end_values(z, data)
         return self.objective_from(z, data, lam, mu, c, load), c
+
+    def end_values(self, z, data):
+        """The end conditions and the load potential (``constraints``, ``load_potential``)."""
+        return self._end_terms(*self.end_pose(self.expand(z), data), data)
 
     def objective_from(self, z, data, lam, mu, c, load=None):
         """``objective`` from the end conditions c (and the load potential) of z, without
@@ -419,7 +430,7 @@ class DarbouxProblem:
         through the integrator, experiments/hessian_benchmark.py); the energy's from autodiff of
         its local density."""
         _, C, Hc = self.end_derivatives(z, data, lam)
-        H = jax.hessian(self.energy)(z, data) + Hc
+        H = self._energy_derivatives(z, data)[1] + Hc
         return H + mu * (C.T @ C), C
 
     def autodiff_hessian_and_jacobian(self, z, data, lam, mu):
@@ -446,6 +457,27 @@ class DarbouxProblem:
         R, p = se3_exp(magnus6(xi[0], xi[1], xi[2], 1.0 / self.n_steps))
         top = jnp.concatenate([R, p[:, None]], axis=1)
         return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]], dtype=R.dtype)])
+
+    def _step_jets(self, r, kg0):
+        """The steps' Magnus twists (N, 6) with their derivatives (N, 6, 6) and second
+        derivatives (N, 6, 6, 6) in r = (kappa_n, d0) at the three nodes (``_step_matrix``'s
+        argument): the nodes' twists (-d0 kappa_n, -kappa_n, kg0, 1, 0, 0) are bilinear in r, and
+        the Magnus formula on jets carries both derivatives exactly (``_lie.Jet``)."""
+        kn, d0 = r[:, :3], r[:, 3:]
+        eye = np.eye(6)
+        zero = jnp.zeros_like(kn[:, 0])
+
+        def node(i):
+            x = jnp.stack([-d0[:, i] * kn[:, i], -kn[:, i], jnp.broadcast_to(kg0, zero.shape), jnp.ones_like(zero), zero, zero], -1)
+            d_tau = -(d0[:, i, None] * eye[i] + kn[:, i, None] * eye[3 + i])  # (N, 6 directions)
+            d_kappa = jnp.broadcast_to(-eye[i], d_tau.shape)
+            z6 = jnp.zeros_like(d_tau)
+            d = jnp.stack([d_tau, d_kappa, z6, z6, z6, z6], -1)
+            dd = np.zeros((6, 6, 6))
+            dd[i, 3 + i, 0] = dd[3 + i, i, 0] = -1.0
+            return Jet(x, d, jnp.asarray(dd))
+
+        return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
 
     def end_derivatives(self, z, data, lam, mu=None):
         r"""The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
@@ -505,21 +537,27 @@ class DarbouxProblem:
         r = jnp.concatenate([jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols])], axis=1)
         zero = jnp.zeros_like(BL)
         D = jnp.concatenate([jnp.concatenate([BL, zero], axis=2), jnp.concatenate([zero, BL], axis=2)], axis=1)
-        T = jax.vmap(self._step_matrix, in_axes=(0, None))(r, data.kg0)
-        dT = jnp.einsum("nabr,nry->naby", jax.vmap(jax.jacfwd(self._step_matrix), in_axes=(0, None))(r, data.kg0), D)
+        # The steps' twists with their first and second derivatives in r (``_step_jets``), the
+        # step matrices, and their derivatives along the twist's (forward mode, 6 directions).
+        om = self._step_jets(r, data.kg0)
+        T = _se3_matrix(om.x)
+        dT = jax.vmap(lambda d: jax.jvp(_se3_matrix, (om.x,), (d,))[1], in_axes=1, out_axes=-1)(om.d)
+        dT = jnp.einsum("nabr,nry->naby", dT, D)
         P = jax.lax.associative_scan(jnp.matmul, T)  # T_1 .. T_j
-        S = jax.lax.associative_scan(lambda x, y: y @ x, T, reverse=True)  # T_j .. T_N
         G = P[-1]
         eye = jnp.eye(4, dtype=T.dtype)[None]
         before = jnp.concatenate([eye, P[:-1]])  # T_1 .. T_{j-1}
-        after = jnp.concatenate([S[1:], eye])  # T_{j+1} .. T_N
+        # T_{j+1} .. T_N = (T_1 .. T_j)^-1 G (rigid motions: the inverse is a transpose; one
+        # scan instead of a second one in reverse).
+        Rp, pp = P[:, :3, :3], P[:, :3, 3]
+        Rs = jnp.einsum("nji,jk->nik", Rp, G[:3, :3])
+        ps = jnp.einsum("nji,nj->ni", Rp, G[None, :3, 3] - pp)
+        after = jnp.concatenate([jnp.concatenate([Rs, ps[:, :, None]], 2), jnp.broadcast_to(G[3:], (T.shape[0], 1, 4))], 1)
 
-        def psi(G, lam):
-            c, load = self._end_conditions(G, data)
-            return jnp.dot(lam, c) + load
-
-        c = self._end_conditions(G, data)[0]
-        W = jax.grad(psi)(G, lam)
+        # The end conditions and the load in the end pose: value and pull-backs of the weights
+        # (lam, 1) and (lam + mu c, 1) from one linearisation.
+        (c, _), pull = jax.vjp(lambda G: self._end_conditions(G, data), G)
+        W = pull((lam, jnp.ones((), T.dtype)))[0]
         # Body velocities of each step, carried to the end frame.
         Rt = jnp.swapaxes(T[:, :3, :3], 1, 2)
         Ub = jnp.einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
@@ -534,19 +572,29 @@ class DarbouxProblem:
             return G + G @ jnp.einsum("p,pab->ab", xi, gens)
 
         xi0 = jnp.zeros(6, T.dtype)
-        A = jax.jacfwd(lambda xi: self._end_conditions(moved(xi), data)[0])(xi0)  # (m, 6)
+
+        def slopes(xi):  # first derivatives in the end pose's body velocity (twice: value and aux)
+            j = jax.jacfwd(lambda xi: self._end_conditions(moved(xi), data))(xi)
+            return j, j
+
+        # First and second derivatives of (c, load) in the body velocity, in one forward-over-forward pass.
+        (Hc, Hl), (A, _) = jax.jacfwd(slopes, has_aux=True)(xi0)  # (m, 6, 6), (6, 6); A (m, 6)
         # Per-step second derivatives, at the transported weights W_j.
         Wj = jnp.einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
-        hr = jax.vmap(jax.hessian(lambda rr, Wm: jnp.sum(Wm * self._step_matrix(rr, data.kg0))))(r, Wj)
+        # d^2 <W_j, exp(Omega(r))> / dr^2 = DOmega^T (d^2 <W_j, exp> / dOmega^2) DOmega
+        #                                     + (d <W_j, exp> / dOmega) . d^2 Omega / dr^2,
+        # the exponential's part in closed form (``exp_pairing_derivatives``).
+        gO, HO = exp_pairing_derivatives(om.x, Wj)
+        hr = jnp.einsum("nak,nkl,nbl->nab", om.d, HO, om.d) + jnp.einsum("nk,nabk->nab", gO, om.dd)
         hj = jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
         Wt = G.T @ W
         Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
-        Sg = jax.hessian(lambda xi: psi(moved(xi), lam))(xi0)
+        Sg = jnp.einsum("m,mpq->pq", lam, Hc) + Hl
         out = dict(c=c, A=A, T=T, eta=eta, hj=hj, ycols=ycols, Q=Q, Sg=Sg)
         if mu is not None:
             # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
             # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
-            W2 = jax.grad(psi)(G, lam + mu * c)
+            W2 = pull((lam + mu * c, jnp.ones((), T.dtype)))[0]
             out["g_twist"] = jnp.einsum("ab,pab->p", G.T @ W2, gens)
         return out
 
@@ -581,13 +629,7 @@ class DarbouxProblem:
         basis values (element assembly)."""
         b = self.basis
         q = b.degree + 1
-        kn, d0, d0p = self._gauss_fields(self.expand(z))
-
-        def point(v):
-            f = self._density(data, v[0], v[1], v[2])[0]
-            return f + RULING_REGULARISATION * (v[1] * v[1] + v[2] * v[2])
-
-        hp = jax.vmap(jax.hessian(point))(jnp.stack([kn, d0, d0p], axis=1))  # (Q, 3, 3)
+        hp = self._point_derivatives(z, data)[1]  # (Q, 3, 3)
         B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
         zq = jnp.zeros_like(B0)
         inter = lambda u, v: jnp.stack([u, v], axis=2).reshape(u.shape[0], 2 * q)  # noqa: E731
@@ -601,9 +643,42 @@ class DarbouxProblem:
         conditions' gradient comes from their Jacobian, so nothing is differentiated through
         the integrator."""
         c, C, Hc, g_end = self.end_derivatives(z, data, lam, mu)
-        g = jax.grad(self.energy)(z, data) + g_end
-        H = jax.hessian(self.energy)(z, data) + Hc
-        return g, c, H + mu * (C.T @ C), C
+        gE, HE = self._energy_derivatives(z, data)
+        return gE + g_end, c, HE + Hc + mu * (C.T @ C), C
+
+    def _energy_derivatives(self, z, data):
+        """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the
+        per-Gauss-point gradients and 3 x 3 Hessians in (kappa_n, d0, d0') through the dense
+        basis rows M_g (3, n_free): g = sum_g w_g M_g^T grad f_g, H = sum_g w_g M_g^T hess f_g M_g
+        (element assembly; about half the time of autodiff through the basis contraction).  With
+        the local basis (large n) autodiff, which stays O(n) in memory."""
+        if self.local_basis:
+            return jax.grad(self.energy)(z, data), jax.hessian(self.energy)(z, data)
+        b = self.basis
+        n = self.n
+        B0, B1 = np.asarray(b.values[0]), np.asarray(b.values[1])
+        Q = B0.shape[0]
+        M = np.zeros((Q, 3, 2 * n))
+        M[:, 0, :n], M[:, 1, n:], M[:, 2, n:] = B0, B0, B1
+        M = jnp.asarray(M[:, :, np.asarray(self.free_full)])
+        gp, hp = self._point_derivatives(z, data)
+        w = jnp.asarray(b.weight)
+        Mf = M.reshape(3 * Q, -1)
+        g = Mf.T @ (w[:, None] * gp).reshape(-1)
+        H = Mf.T @ jnp.einsum("gij,gjb->gib", w[:, None, None] * hp, M).reshape(3 * Q, -1)
+        return g, H
+
+    def _point_derivatives(self, z, data):
+        """Gradients (Q, 3) and Hessians (Q, 3, 3) of the energy density plus the ruling
+        regularisation at the Gauss points, in (kappa_n, d0, d0')."""
+        kn, d0, d0p = self._gauss_fields(self.expand(z))
+
+        def point(v):
+            f = self._density(data, v[0], v[1], v[2])[0]
+            return f + RULING_REGULARISATION * (v[1] * v[1] + v[2] * v[2])
+
+        V = jnp.stack([kn, d0, d0p], axis=1)
+        return jax.vmap(jax.grad(point))(V), jax.vmap(jax.hessian(point))(V)
 
     def hessian(self, z, data, lam, mu):
         return self.hessian_and_jacobian(z, data, lam, mu)[0]

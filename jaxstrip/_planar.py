@@ -104,6 +104,12 @@ class PlanarProblem(DarbouxProblem):
     # No one-pass derivatives (the Darboux problem's are for its six spatial conditions): the
     # general driver evaluates gradient, constraints and ``hessian_and_jacobian`` separately.
     derivatives = None
+    # (The Darboux formulation's reactions from its end transform do not apply: the planar
+    # reduction's end conditions are closed forms, differentiated directly.)
+    pose_objective = None
+
+    def end_values(self, z, data):
+        return self.constraints(z, data), self.load_potential(z, data)
 
     def expand(self, z, data=None):
         return z, jnp.zeros_like(z)

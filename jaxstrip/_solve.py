@@ -50,7 +50,7 @@ def _reactions(problem: Problem, z, data, lam, mu):
     the strip at the end is that plus the applied force; the start clamp's force balances both."""
     # (The Darboux formulation: only the end conditions and the load see the poses, through the
     # end transform integrated once.)
-    at = problem.pose_objective(z, data, lam, mu) if hasattr(problem, "pose_objective") else \
+    at = problem.pose_objective(z, data, lam, mu) if getattr(problem, "pose_objective", None) else \
         (lambda d: problem.objective(z, d, lam, mu))
 
     def f(p0, p1, w0, w1):
@@ -401,7 +401,7 @@ STRUCTURED_MIN_CONTROL = 48
 
 
 def _structured(problem, method, constraints, stationary):
-    return (isinstance(problem, DarbouxProblem) and method == "newton"
+    return (isinstance(problem, DarbouxProblem) and problem.formulation == "darboux" and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary
             and problem.disc.n_control >= STRUCTURED_MIN_CONTROL)
 
