@@ -49,6 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit as _jit
 from ._darboux import DarbouxProblem
 from ._energy import local_values, point_quantities_batched
 from ._problem import GAUGE_WEIGHT, Problem, SceneData
@@ -159,7 +160,7 @@ def _compiled_nlp(problem, constraints: str):
         jac = jax.jacrev(g)  # six rows: reverse mode
     else:
         hess, jac = jax.hessian(lagrangian), jax.jacfwd(g)
-    return dict(f=jax.jit(f), grad=jax.jit(jax.grad(f)), g=jax.jit(g), jac=jax.jit(jac), hess=jax.jit(hess))
+    return dict(f=_jit(f), grad=_jit(jax.grad(f)), g=_jit(g), jac=_jit(jac), hess=_jit(hess))
 
 
 class _NLP:

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit as _jit
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import frame_matrix, rotation_matrix
@@ -240,7 +241,7 @@ def _compiled(problem: Problem, opts: SolverOptions):
         # The structured Hessian too, for a later exact warm start (``_exact_start``).
         return (*out, jax.lax.stop_gradient(stage.hessian) if opts.structured else None)
 
-    return jax.jit(run)
+    return _jit(run)
 
 
 @functools.lru_cache(maxsize=None)
@@ -267,7 +268,7 @@ def _compiled_planar(problem: PlanarProblem, opts: SolverOptions, cold: bool):
         accept = (out[3] == 0) & out[6]["stable"]
         return (*out, accept)
 
-    return jax.jit(run)
+    return _jit(run)
 
 
 @functools.lru_cache(maxsize=None)
@@ -280,7 +281,7 @@ def _compiled_ipopt_finish(problem: Problem):
         return _finish(problem, z, lam, mu, result, data, H, C, steps, jnp.asarray(0),
                        bending_stiffness, length, closure_tolerance(tol))
 
-    return jax.jit(run)
+    return _jit(run)
 
 
 def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, options):
@@ -333,7 +334,7 @@ def _default_start(problem):
         data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1, f1=jnp.zeros_like(data.f1))
         return problem.compress(control, data0), data0
 
-    return jax.jit(start)
+    return _jit(start)
 
 
 # The planar solver's first continuation step from the start arc (the general driver's is 0.25): a

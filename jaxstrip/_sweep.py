@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit as _jit
 from ._planar import is_planar
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Solution, _Meta
@@ -100,14 +101,14 @@ def _batched_program(member, in_axes, sequential: bool):
         single matrices.  (``--xla_cpu_multi_thread_eigen=false`` does not prevent it.)
     Elsewhere (GPUs, several devices: the batch sharded across them) vmap."""
     if not sequential:
-        return jax.jit(jax.vmap(member, in_axes=(in_axes, None)))
+        return _jit(jax.vmap(member, in_axes=(in_axes, None)))
 
     def run(batched, tol):
         leaves, tree, axes = _flatten(batched, in_axes)
         return jax.lax.map(lambda mapped: member(_member(leaves, tree, axes, mapped), tol),
                            [x for x, ax in zip(leaves, axes) if ax == 0])
 
-    return jax.jit(run)
+    return _jit(run)
 
 
 @functools.lru_cache(maxsize=None)
@@ -160,7 +161,7 @@ def _continued(in_axes, method, constraints, model, disc):
 
         return jax.lax.scan(body, first, [x for x, ax in zip(leaves, axes) if ax == 0])[1]
 
-    fn = jax.jit(run)
+    fn = _jit(run)
     _BUILT.append(fn)
     return fn
 

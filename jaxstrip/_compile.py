@@ -1,0 +1,38 @@
+"""Compiler options of the package's jitted programs.
+
+XLA:CPU has two code generators for fused element-wise kernels: the newer MLIR "fusion
+emitters" and the classic elemental IR emitters.  The solver's programs consist of several
+hundred small fusions over short arrays (per-step 4 x 4 and 6 x 6 blocks), and for them the
+classic emitters compile in about 60% of the time at the same run time
+(``experiments/compile_options.py``; the spatial example's solve: about 24 s against 17 s to
+compile on a 2-core CPU).  The option is passed per program (``jax.jit(compiler_options=...)``),
+never as a global flag, and only on the CPU backend and where this XLA knows it.  Inside a user's
+own ``jax.jit`` the outer program's options apply (jaxstrip's inner jits are inlined).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+
+__all__ = ["jit", "compiler_options"]
+
+CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@functools.lru_cache(maxsize=None)
+def compiler_options():
+    """``CPU_OPTIONS`` on a CPU backend whose XLA accepts them, else None (XLA's defaults)."""
+    if jax.default_backend() != "cpu":
+        return None
+    try:  # (an XLA that has dropped the option refuses it: then its defaults)
+        jax.jit(lambda x: x + 1.0).lower(1.0).compile(dict(CPU_OPTIONS))
+    except Exception:  # noqa: BLE001
+        return None
+    return dict(CPU_OPTIONS)
+
+
+def jit(f, **kwargs):
+    """``jax.jit`` with ``compiler_options()``."""
+    return jax.jit(f, compiler_options=compiler_options(), **kwargs)

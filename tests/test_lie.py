@@ -1,0 +1,106 @@
+"""The closed-form second derivatives of the integrator's step (``_lie``) and the diagnostics'
+sampled pose derivatives, against independent references: autodiff through the matrix
+exponential ``jax.scipy.linalg.expm`` (a Pade approximant, not the closed form), autodiff of the
+Magnus formula itself, and finite differences in the arc length."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip import _compile, examples
+from jaxstrip._lie import Jet, exp_pairing_derivatives, jet_bracket, magnus6
+from jaxstrip._solve import _scene_data, make_any_problem
+
+
+def _hat4(xi):
+    w, v = xi[:3], xi[3:]
+    K = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return jnp.concatenate([jnp.concatenate([K, v[:, None]], 1), jnp.zeros((1, 4))], 0)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-6, 1e-3, 1e-2, 0.1, 1.0, 1.99, 2.0, 2.01, 3.0])
+def test_exp_pairing_derivatives_against_the_matrix_exponential(angle):
+    """Gradient and Hessian of <W, exp(xi)> equal autodiff through expm to 1e-13 relative, at
+    rotation angles from 0 through the series/closed-form switch (|w| = 2) to 3 rad."""
+    rng = np.random.default_rng(int(1e3 * angle) + 1)
+    for _ in range(3):
+        xi = rng.standard_normal(6)
+        xi[:3] *= angle / np.linalg.norm(xi[:3])
+        W = jnp.asarray(rng.standard_normal((4, 4)))
+        f = lambda x: jnp.sum(W * jax.scipy.linalg.expm(_hat4(x)))  # noqa: E731
+        g, H = exp_pairing_derivatives(jnp.asarray(xi), W)
+        g_ref, H_ref = jax.grad(f)(jnp.asarray(xi)), jax.hessian(f)(jnp.asarray(xi))
+        assert np.max(np.abs(g - g_ref)) <= 1e-13 * np.max(np.abs(g_ref))
+        assert np.max(np.abs(H - H_ref)) <= 1e-13 * np.max(np.abs(H_ref))
+        assert np.allclose(H, np.swapaxes(H, -1, -2), rtol=0, atol=1e-15 * np.max(np.abs(H)))
+
+
+def test_magnus_formula_on_jets_carries_its_exact_derivatives():
+    """The Magnus twist of jets (nodes bilinear in r, as the strip's) has the value, Jacobian and
+    second derivatives of autodiff through ``magnus6`` (batched over 5 steps)."""
+    rng = np.random.default_rng(3)
+    r = jnp.asarray(rng.standard_normal((5, 6)))
+    h, kg = 0.07, 0.4
+
+    def twist(rr):  # (6,) -> (6,)
+        kn, d0 = rr[:3], rr[3:]
+        xi = jnp.stack([-d0 * kn, -kn, jnp.full(3, kg), jnp.ones(3), jnp.zeros(3), jnp.zeros(3)], -1)
+        return magnus6(xi[0], xi[1], xi[2], h)
+
+    eye = np.eye(6)
+
+    def node(i):
+        kn, d0 = r[:, i], r[:, 3 + i]
+        x = jnp.stack([-d0 * kn, -kn, jnp.full_like(kn, kg), jnp.ones_like(kn), 0 * kn, 0 * kn], -1)
+        dtau = -(d0[:, None] * eye[i] + kn[:, None] * eye[3 + i])
+        z = jnp.zeros_like(dtau)
+        dd = np.zeros((6, 6, 6))
+        dd[i, 3 + i, 0] = dd[3 + i, i, 0] = -1.0
+        return Jet(x, jnp.stack([dtau, jnp.broadcast_to(-eye[i], dtau.shape), z, z, z, z], -1), jnp.asarray(dd))
+
+    jet = magnus6(node(0), node(1), node(2), h, bracket=jet_bracket)
+    for j in range(r.shape[0]):
+        assert np.max(np.abs(jet.x[j] - twist(r[j]))) < 1e-15
+        assert np.max(np.abs(jet.d[j].T - jax.jacfwd(twist)(r[j]))) < 1e-15
+        assert np.max(np.abs(jnp.moveaxis(jet.dd[j], -1, 0) - jax.jacfwd(jax.jacfwd(twist))(r[j]))) < 1e-15
+
+
+def test_sampled_poses_are_the_arc_length_derivative_of_the_integrated_pose():
+    """``sampled_poses`` (precomputed basis tables, forward mode through the partial step) equals
+    jax.jvp of ``poses_at`` along s to round-off, and central differences of ``poses_at`` in s."""
+    scene = examples.spatial()
+    problem = make_any_problem(js.Discretisation(), js.Model())
+    data = _scene_data(scene)
+    rng = np.random.default_rng(4)
+    control = problem.expand(jnp.asarray(0.3 * rng.standard_normal(problem.n_free)))
+    (F, x), (dF, dx), (Fn, xn) = problem.sampled_poses(control, data)
+    s = jnp.linspace(0.0, 1.0, 16 * problem.basis.n_elem + 1)
+    (F_ref, x_ref), (dF_ref, dx_ref) = jax.jvp(lambda ss: problem.poses_at(control, data, ss), (s,), (jnp.ones_like(s),))
+    assert np.max(np.abs(F - F_ref)) < 1e-13 and np.max(np.abs(x - x_ref)) < 1e-13
+    assert np.max(np.abs(dF - dF_ref)) < 1e-12 and np.max(np.abs(dx - dx_ref)) < 1e-12
+    assert np.max(np.abs(Fn[-1] - F[-1])) < 1e-13 and np.max(np.abs(xn[-1] - x[-1])) < 1e-13
+    # (Interior points, away from the steps' ends, where the partial step's node set jumps.)
+    inner = s[1:-1] + 1.0 / (8 * 16 * problem.basis.n_elem)
+    e = 1e-6
+    Fp, xp = problem.poses_at(control, data, inner + e)
+    Fm, xm = problem.poses_at(control, data, inner - e)
+    _, (dF_in, dx_in) = jax.jvp(lambda ss: problem.poses_at(control, data, ss), (inner,), (jnp.ones_like(inner),))
+    assert np.max(np.abs((Fp - Fm) / (2 * e) - dF_in)) < 1e-7
+    assert np.max(np.abs((xp - xm) / (2 * e) - dx_in)) < 1e-7
+
+
+def test_compiler_options_apply_on_cpu_and_fall_back_where_refused(monkeypatch):
+    """The classic emitters on the CPU backend; an option this XLA does not know gives XLA's
+    defaults (None) instead of a failing compile."""
+    assert jax.default_backend() != "cpu" or _compile.compiler_options() == _compile.CPU_OPTIONS
+    monkeypatch.setattr(_compile, "CPU_OPTIONS", {"xla_cpu_no_such_option_in_any_xla": True})
+    _compile.compiler_options.cache_clear()
+    try:
+        assert _compile.compiler_options() is None
+        assert float(_compile.jit(lambda x: 2.0 * x)(3.0)) == 6.0
+    finally:
+        _compile.compiler_options.cache_clear()
