@@ -16,6 +16,12 @@ import functools
 
 import jax
 
+try:  # whether no JAX transformation is tracing (jax's own test for this; private, so guarded)
+    from jax._src.core import trace_state_clean as _top_level
+except ImportError:  # pragma: no cover
+    def _top_level():
+        return False
+
 __all__ = ["jit", "compiler_options"]
 
 CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
@@ -33,6 +39,27 @@ def compiler_options():
     return dict(CPU_OPTIONS)
 
 
+class _Jitted:
+    """``jax.jit(f)`` twice: with ``compiler_options()`` for calls from outside any JAX
+    transformation, without for calls inside one (jax accepts compiler options on top-level
+    programs only; inside a user's jit, vmap or grad the outer program decides anyway)."""
+
+    def __init__(self, f, **kwargs):
+        self._top = jax.jit(f, compiler_options=compiler_options(), **kwargs)
+        self._inner = jax.jit(f, **kwargs)
+        functools.update_wrapper(self, f)
+
+    def __call__(self, *args, **kwargs):
+        fn = self._top if _top_level() else self._inner
+        return fn(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._top.lower(*args, **kwargs)
+
+    def _cache_size(self):
+        return self._top._cache_size() + self._inner._cache_size()
+
+
 def jit(f, **kwargs):
-    """``jax.jit`` with ``compiler_options()``."""
-    return jax.jit(f, compiler_options=compiler_options(), **kwargs)
+    """``jax.jit`` with ``compiler_options()`` where jax allows them (``_Jitted``)."""
+    return _Jitted(f, **kwargs)

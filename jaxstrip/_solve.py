@@ -21,7 +21,7 @@ from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta, scene_data
 from ._ipopt import IPOPT_CONSTRAINTS
 from ._implicit import constrained_basis, equilibrium, is_singular
-from ._solver import RESULTS, SolverOptions, as_dense, default_tolerances
+from ._solver import RESULTS, SolverOptions, as_dense, default_tolerances, second_order_zeros
 
 __all__ = ["solve"]
 
@@ -407,6 +407,24 @@ def _structured(problem, method, constraints, stationary):
             and problem.disc.n_control >= STRUCTURED_MIN_CONTROL)
 
 
+def _may_start_exactly(problem, opts: SolverOptions):
+    """Whether a Solution of this problem and solver can start it exactly (``_exact_start``)."""
+    return (isinstance(problem, DarbouxProblem) and problem.formulation == "darboux"
+            and not getattr(problem, "loaded", False) and opts.method == "newton"
+            and opts.constraints == "augmented_lagrangian" and not opts.stationary)
+
+
+def _inexact_start(problem, opts: SolverOptions):
+    """``run_solver``'s ``start`` that says "not exact" (placeholders for the Hessian and the
+    Jacobian) where a warm start could be exact, so that the default start and the warm starts
+    run one compiled program (the first incremental solve does not compile again); else None."""
+    if not _may_start_exactly(problem, opts):
+        return None
+    N = problem.n_free
+    H0, _ = second_order_zeros(problem, opts.structured, N, jnp.float64)
+    return jnp.asarray(False), H0, jnp.zeros((problem.n_constraints, N))
+
+
 def _exact_start(problem, opts: SolverOptions, init: Solution):
     """``run_solver``'s ``start`` for a warm start from ``init``: (converged, Hessian, Jacobian)
     when init's end point is an equilibrium of the start poses of this very problem with the
@@ -415,10 +433,9 @@ def _exact_start(problem, opts: SolverOptions, init: Solution):
     not change when the warm start places the old shape at the new start position.  Not under
     load control: there the start data carry init's end reaction on the new force's line, whose
     end conditions and load term differ from the ones init's Hessian and Jacobian belong to."""
-    same = (isinstance(problem, DarbouxProblem) and not getattr(problem, "loaded", False) and init.meta.problem is problem
-            and init.meta.method == opts.method == "newton"
-            and init.meta.constraints == opts.constraints == "augmented_lagrangian"
-            and not opts.stationary and init.hessian is not None and init.constraint_jacobian is not None)
+    same = (_may_start_exactly(problem, opts) and init.meta.problem is problem
+            and init.meta.method == opts.method and init.meta.constraints == opts.constraints
+            and init.hessian is not None and init.constraint_jacobian is not None)
     # (The structured iteration starts from init's structured Hessian, a dense one from the dense.)
     H0 = init.span_hessian if opts.structured else init.hessian
     if not same or H0 is None:
@@ -582,6 +599,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
         first_step = 1.0
         start = _exact_start(problem, opts, init)
+    if start is None:
+        start = _inexact_start(problem, opts)
     tols = _tolerances(tol)
     traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()

@@ -13,9 +13,10 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import BSpline
 
 import jaxstrip as js
-from jaxstrip import examples
+from jaxstrip import _solve, examples
 from jaxstrip._darboux import make_darboux_problem
 from jaxstrip._solution import scene_data
+from jaxstrip._solver import SolverOptions
 
 
 def _hat(w):
@@ -125,10 +126,14 @@ def test_warm_start_from_an_equilibrium_skips_the_re_solve(example_solution):
     name, scene, sol = example_solution
     L = float(scene.strip.length)
     moved = _with_end_moved(scene, np.array([0.01 * L, 0.0, 0.0]))
+    compiled = _solve._compiled(sol.meta.problem, SolverOptions())
+    programs = compiled._cache_size()
     fast = js.solve(moved, init=sol)
     untrusted = dataclasses.replace(sol, result=jnp.asarray(int(js.RESULTS.max_steps_reached)))
     slow = js.solve(moved, init=untrusted)
     assert fast.converged and slow.converged
+    # The default start and both warm starts run one compiled program (``_inexact_start``).
+    assert compiled._cache_size() == programs
     # The same path after the skipped stage (the curved band's in-plane move takes several).
     stages = int(fast.stats["continuation_stages"])
     assert int(slow.stats["continuation_stages"]) == stages + 1
