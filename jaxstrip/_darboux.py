@@ -448,21 +448,11 @@ class DarbouxProblem:
         F0 = frame_matrix(data.t0, data.e0)
         return self._end_terms(F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3], data)
 
-    def _step_matrix(self, r, kg0):
-        """One step's transform exp(Omega) as a 4 x 4 matrix, from kappa_n (r[:3]) and d0 (r[3:])
-        at its three Magnus nodes."""
-        kn, d0 = r[:3], r[3:]
-        xi = jnp.stack([-d0 * kn, -kn, jnp.broadcast_to(kg0, kn.shape), jnp.ones_like(kn),
-                        jnp.zeros_like(kn), jnp.zeros_like(kn)], axis=-1)
-        R, p = se3_exp(magnus6(xi[0], xi[1], xi[2], 1.0 / self.n_steps))
-        top = jnp.concatenate([R, p[:, None]], axis=1)
-        return jnp.concatenate([top, jnp.array([[0.0, 0.0, 0.0, 1.0]], dtype=R.dtype)])
-
     def _step_jets(self, r, kg0):
         """The steps' Magnus twists (N, 6) with their derivatives (N, 6, 6) and second
-        derivatives (N, 6, 6, 6) in r = (kappa_n, d0) at the three nodes (``_step_matrix``'s
-        argument): the nodes' twists (-d0 kappa_n, -kappa_n, kg0, 1, 0, 0) are bilinear in r, and
-        the Magnus formula on jets carries both derivatives exactly (``_lie.Jet``)."""
+        derivatives (N, 6, 6, 6) in r = (kappa_n, d0) at the step's three Magnus nodes: the
+        nodes' twists (-d0 kappa_n, -kappa_n, kg0, 1, 0, 0) are bilinear in r, and the Magnus
+        formula on jets carries both derivatives exactly (``_lie.Jet``)."""
         kn, d0 = r[:, :3], r[:, 3:]
         eye = np.eye(6)
         zero = jnp.zeros_like(kn[:, 0])
