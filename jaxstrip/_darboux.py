@@ -226,10 +226,6 @@ class DarbouxProblem:
         return jnp.concatenate([k, a])
 
     # ------------------------------------------------------------------ frame integration
-    def _twists(self, B, k, a, kg0):
-        """Twists (..., 6) at points with basis rows B (..., n)."""
-        return self._twists_of(B @ k, B @ a, kg0)
-
     @staticmethod
     def _twists_of(kn, d0, kg0):
         """Twists (..., 6) from kappa_n and d0 at the points."""
@@ -237,13 +233,18 @@ class DarbouxProblem:
         v = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0], dtype=w.dtype), w.shape)
         return jnp.concatenate([w, v], axis=-1)
 
+    @staticmethod
+    def _steps(kn, d0, kg0, h):
+        """(R, p) of Magnus steps of length h (broadcast against (m, 1)) from kappa_n and d0 at
+        their three nodes (m, 3)."""
+        xi = DarbouxProblem._twists_of(kn, d0, kg0)  # (m, 3, 6)
+        return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
+
     def step_transforms(self, control, data):
         """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
         k, a = control
-        at_nodes = lambda c: self._at_points(self.step_basis, self.step_local, self.step_cols[:, None, :], c)  # noqa: E731
-        xi = self._twists_of(at_nodes(k), at_nodes(a), data.kg0)  # (N, 3, 6)
-        h = 1.0 / self.n_steps
-        return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], h))
+        at_nodes = self._at_points(self.step_basis, self.step_local, self.step_cols[:, None, :], None)
+        return self._steps(at_nodes(k), at_nodes(a), data.kg0, 1.0 / self.n_steps)
 
     def node_poses(self, control, data):
         """Frames (N + 1, 3, 3) and positions (N + 1, 3) at s_j = j / N."""
@@ -265,11 +266,15 @@ class DarbouxProblem:
             R, p = compose((R[0::2], p[0::2]), (R[1::2], p[1::2]))
         return R[0], p[0]
 
-    def end_pose(self, control, data):
-        """Frame and position at s = 1."""
-        R, p = self.end_transform(control, data)
+    @staticmethod
+    def _placed(R, p, data):
+        """A transform (R, p) in the start clamp's axes as a frame and position in the scene."""
         F0 = frame_matrix(data.t0, data.e0)
         return F0 @ R, data.p0 + F0 @ p
+
+    def end_pose(self, control, data):
+        """Frame and position at s = 1."""
+        return self._placed(*self.end_transform(control, data), data)
 
     def pose_objective(self, z, data, lam, mu):
         """The part of ``objective`` that depends on the clamp poses, as a function of the scene
@@ -280,8 +285,7 @@ class DarbouxProblem:
         R, p = self.end_transform(self.expand(z), data)
 
         def f(d):
-            F0 = frame_matrix(d.t0, d.e0)
-            c, load = self._end_terms(F0 @ R, d.p0 + F0 @ p, d)
+            c, load = self._end_terms(*self._placed(R, p, d), d)
             return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
 
         return f
@@ -297,8 +301,7 @@ class DarbouxProblem:
         hs = s - s0
         nodes = s0[:, None] + hs[:, None] * jnp.asarray(MAGNUS_NODES)[None, :]
         B = evaluate_basis(self.basis, nodes, 0)  # (m, 3, n)
-        xi = self._twists(B, k, a, data.kg0)
-        R, p = se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], hs[:, None]))
+        R, p = self._steps(B @ k, B @ a, data.kg0, hs[:, None])
         Fj = F[j]
         return Fj @ R, x[j] + jnp.einsum("mij,mj->mi", Fj, p)
 
@@ -314,11 +317,7 @@ class DarbouxProblem:
         j = jnp.asarray(self.sample_step)
         cols = jnp.asarray(self.step_cols)[j][:, None, :]
         B, dB = (self._at_points(self.sample_basis[i], self.sample_local[i], cols, None) for i in range(2))
-
-        def partial(kn, d0, hs):
-            xi = self._twists_of(kn, d0, data.kg0)
-            return se3_exp(magnus6(xi[:, 0], xi[:, 1], xi[:, 2], hs[:, None]))
-
+        partial = lambda kn, d0, hs: self._steps(kn, d0, data.kg0, hs[:, None])  # noqa: E731
         (R, p), (dR, dp) = jax.jvp(partial, (B(k), B(a), jnp.asarray(self.sample_h)),
                                    (dB(k), dB(a), jnp.ones(j.shape[0], k.dtype)))
         Fj = F[j]
@@ -387,10 +386,13 @@ class DarbouxProblem:
     def regular(self, z, data):
         """Whether |x| < 1 on a grid of 16 points per span (not only at the Gauss points, so that
         the line search never steps across an edge of regression between them)."""
-        _, a = self.expand(z)
-        d0, d0p = (self._at_points(self.check_basis[i], self.check_local[i], self.check_cols, a) for i in range(2))
+        d0, d0p = self.check_fields(self.expand(z)[1])
         x = _regularity_variable(data, d0, d0p)
         return jnp.max(jnp.abs(x)) < 1.0
+
+    def check_fields(self, a):
+        """d0 and d0' on the check grid (16 points per span) from the ruling control values a."""
+        return tuple(self._at_points(self.check_basis[i], self.check_local[i], self.check_cols, a) for i in range(2))
 
     def objective(self, z, data, lam, mu):
         """Augmented Lagrangian  Phi = Xi + regularisation (- f . gamma(1) under load control)
@@ -445,8 +447,7 @@ class DarbouxProblem:
         """The end conditions and the load potential as functions of the end pose G (4 x 4, in
         the start clamp's axes): the load potential and the position conditions are affine in
         G's entries, the rotational conditions (``rotation_condition``) are not."""
-        F0 = frame_matrix(data.t0, data.e0)
-        return self._end_terms(F0 @ G[:3, :3], data.p0 + F0 @ G[:3, 3], data)
+        return self._end_terms(*self._placed(G[:3, :3], G[:3, 3], data), data)
 
     def _step_jets(self, r, kg0):
         """The steps' Magnus twists (N, 6) with their derivatives (N, 6, 6) and second
@@ -454,18 +455,17 @@ class DarbouxProblem:
         nodes' twists (-d0 kappa_n, -kappa_n, kg0, 1, 0, 0) are bilinear in r, and the Magnus
         formula on jets carries both derivatives exactly (``_lie.Jet``)."""
         kn, d0 = r[:, :3], r[:, 3:]
+        xi = self._twists_of(kn, d0, kg0)  # (N, 3, 6)
         eye = np.eye(6)
-        zero = jnp.zeros_like(kn[:, 0])
 
         def node(i):
-            x = jnp.stack([-d0[:, i] * kn[:, i], -kn[:, i], jnp.broadcast_to(kg0, zero.shape), jnp.ones_like(zero), zero, zero], -1)
             d_tau = -(d0[:, i, None] * eye[i] + kn[:, i, None] * eye[3 + i])  # (N, 6 directions)
             d_kappa = jnp.broadcast_to(-eye[i], d_tau.shape)
             z6 = jnp.zeros_like(d_tau)
             d = jnp.stack([d_tau, d_kappa, z6, z6, z6, z6], -1)
             dd = np.zeros((6, 6, 6))
             dd[i, 3 + i, 0] = dd[3 + i, i, 0] = -1.0
-            return Jet(x, d, jnp.asarray(dd))
+            return Jet(xi[:, i], d, jnp.asarray(dd))
 
         return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
 

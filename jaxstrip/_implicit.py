@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._solver import SolverOptions, Stage, as_dense, run_solver
+from ._solver import SolverOptions, Stage, as_dense, grad_and_constraints, run_solver
 
 __all__ = ["equilibrium", "constrained_spectrum", "SINGULAR_CONDITION"]
 
@@ -109,10 +109,8 @@ def kkt_tangent(problem, stage: Stage, data, ddata):
     z, lam, mu = stage.z, stage.lam, stage.mu
     H, C = as_dense(stage.hessian), stage.jacobian
     m = problem.constraint_weights()
-    grad = jax.grad(problem.objective)
-    # Mixed derivatives d/dd grad_z Phi and d/dd c: one forward pass each, linear in ddata.
-    _, dg = jax.jvp(lambda d: grad(z, d, lam, mu), (data,), (ddata,))
-    _, dc = jax.jvp(lambda d: problem.constraints(z, d), (data,), (ddata,))
+    # Mixed derivatives d/dd grad_z Phi and d/dd c: one forward pass, linear in ddata.
+    _, (dg, dc) = jax.jvp(lambda d: grad_and_constraints(problem, z, d, lam, mu), (data,), (ddata,))
     n = C.shape[1]
     x = jnp.linalg.solve(kkt_matrix(problem, H, C), -jnp.concatenate([dg, m * dc]))
     eig, c_cond = constrained_spectrum(H, C)

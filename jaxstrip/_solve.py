@@ -13,7 +13,7 @@ import numpy as np
 from ._compile import jit as _jit
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
-from ._geometry import frame_matrix, rotation_matrix
+from ._geometry import frame_matrix, rotation_log, rotation_matrix, safe_norm
 from ._darboux import DarbouxProblem, _regularity_variable, make_darboux_problem
 from ._planar import PlanarProblem, is_planar, make_planar_problem, planar_equilibrium
 from ._problem import Problem, SceneData, make_problem
@@ -117,8 +117,7 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
     error), the second clamp's closure error, and the regularity margin."""
     control = problem.expand(z)
     (F, x), (dF, dx), (Fn, xn) = problem.sampled_poses(control, data)
-    _, a = control
-    d0, d0p = (problem._at_points(problem.check_basis[i], problem.check_local[i], problem.check_cols, a) for i in range(2))
+    d0, d0p = problem.check_fields(control[1])
     t, e, dt, de = F[:, :, 0], F[:, :, 1], dF[:, :, 0], dF[:, :, 1]
     speed = jnp.linalg.norm(dx, axis=1)
     d = d0[:, None] * t + e
@@ -150,11 +149,8 @@ def _end_pose_error(problem, F_end, x_end, data):
     if getattr(problem, "loaded", False):
         d = d - jnp.dot(d, data.a1) * data.a1
     R = frame_matrix(data.t1, data.e1).T @ F_end
-    # (atan2 of sin and cos: arccos of the trace alone resolves angles only down to 2e-8.)
-    A = R - R.T
-    s2 = A[2, 1] ** 2 + A[0, 2] ** 2 + A[1, 0] ** 2
-    sin = jnp.where(s2 > 0, 0.5 * jnp.sqrt(jnp.where(s2 > 0, s2, 1.0)), 0.0)  # (double where: safe gradient at 0)
-    angle = jnp.arctan2(sin, 0.5 * (jnp.trace(R) - 1.0))
+    # (From the quaternion: arccos of the trace resolves angles only down to 2e-8.)
+    angle = safe_norm(rotation_log(R))
     return jnp.maximum(jnp.linalg.norm(d), angle)
 
 

@@ -641,6 +641,14 @@ class Stage(NamedTuple):
     jacobian: jax.Array
 
 
+def grad_and_constraints(problem, z, data, lam, mu):
+    """grad_z Phi and the end conditions c at z (one integration for both where the problem
+    evaluates them together, ``objective_and_constraints``)."""
+    if hasattr(problem, "objective_and_constraints"):
+        return jax.grad(lambda z: problem.objective_and_constraints(z, data, lam, mu), has_aux=True)(z)
+    return jax.grad(problem.objective)(z, data, lam, mu), problem.constraints(z, data)
+
+
 def kkt_solve(factor, C, m, g, c):
     """Solve [H  C^T M; M C  0] [dz; dnu] = -[g; M c] with H^-1 from ``factor``."""
     CM = C * m[:, None]
@@ -745,11 +753,6 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     Solution's), and the re-solve at h = 0 is skipped: the first stage predicts from it at once.
     It would only evaluate the same derivatives again (a third of an incremental solve's time).
     """
-    def grad_and_constraints(z, d, lam, mu):
-        if hasattr(problem, "objective_and_constraints"):  # (one integration for both)
-            return jax.grad(lambda z: problem.objective_and_constraints(z, d, lam, mu), has_aux=True)(z)
-        return jax.grad(problem.objective)(z, d, lam, mu), problem.constraints(z, d)
-
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
 
@@ -775,7 +778,7 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # (Both ends of the difference in one batched evaluation: compiled once.)
         pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), interpolate_data(data0, data, s.h + eps),
                             interpolate_data(data0, data, s.h))
-        gs, cs = jax.vmap(lambda d: grad_and_constraints(st.z, d, st.lam, st.mu))(pair)
+        gs, cs = jax.vmap(lambda d: grad_and_constraints(problem, st.z, d, st.lam, st.mu))(pair)
         dg = (gs[0] - gs[1]) / eps
         if problem.solve_start:
             # Regular start (no bifurcation at the start state): the tangent of the full KKT
