@@ -131,7 +131,8 @@ def test_structured_derivatives_equal_the_dense_ones(name, ruling):
 def test_local_basis_evaluation_equals_the_dense_tables(monkeypatch):
     """From ``LOCAL_BASIS_MIN_CONTROL`` values on the splines are evaluated by gathering the
     non-zero basis values (O(n)); forced here at n = 14, the functional, its gradient, the end
-    conditions, the regularity test and the structured derivatives equal the dense tables'."""
+    conditions, the regularity test, the structured derivatives and the diagnostics' sampled poses
+    equal the dense tables'."""
     from jaxstrip import _darboux
 
     scene = examples.curved()
@@ -145,8 +146,9 @@ def test_local_basis_evaluation_equals_the_dense_tables(monkeypatch):
     def evaluate():
         # (A new function each time, so that jit traces it again with the other evaluation.)
         g, c, H, C = jax.jit(lambda z: P.structured_derivatives(z, data, lam, 1e4))(z)
+        (F, x), (dF, dx), _ = P.sampled_poses(P.expand(z), data)
         return (P.objective(z, data, lam, 1e4), jax.grad(P.objective)(z, data, lam, 1e4), P.constraints(z, data),
-                P.regular(z, data), P.shape_distance(z, 0.9 * z, data), g, c, H.dense(), C)
+                P.regular(z, data), P.shape_distance(z, 0.9 * z, data), g, c, H.dense(), C, F, x, dF, dx)
 
     dense = evaluate()
     assert not P.local_basis
