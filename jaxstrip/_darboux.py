@@ -25,8 +25,9 @@ along the line through p_1 parallel to f: the two position conditions across f r
 energy Hessian is banded; the constraints couple all unknowns but there are only six of them.
 
 The frame ODE is integrated with a sixth-order Magnus method on SE(3) (``_lie.py``) over
-``substeps`` steps per knot span; the step transforms are composed with an associative scan
-(depth log N), so a solve has no sequential loop over the strip.
+``substeps`` steps per knot span; the step transforms are composed by sequential scans of
+element-wise 3 x 3 products (``_lie.prefix_compose``), which XLA:CPU compiles into a few fused
+kernels (an associative scan of depth log N made about 35).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ import numpy as np
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
 from ._geometry import frame_matrix, rotation_log, rotation_quaternion
-from ._lie import MAGNUS_NODES, Jet, compose, exp_pairing_derivatives, jet_bracket, magnus6, se3_exp
+from ._lie import (MAGNUS_NODES, Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
+                   product, se3_exp)
 from ._scene import Discretisation, Model
 from ._structured import SpanHessian, make_layout
 
@@ -249,22 +251,16 @@ class DarbouxProblem:
     def node_poses(self, control, data):
         """Frames (N + 1, 3, 3) and positions (N + 1, 3) at s_j = j / N."""
         R, p = self.step_transforms(control, data)
-        Rc, pc = jax.lax.associative_scan(compose, (R, p))
+        Rc, pc = prefix_compose(R, p)
         F0 = frame_matrix(data.t0, data.e0)
         F = jnp.concatenate([F0[None], F0 @ Rc])
         x = jnp.concatenate([data.p0[None], data.p0 + pc @ F0.T])
         return F, x
 
     def end_transform(self, control, data):
-        """The end pose (R, p) in the start clamp's axes: a tree reduction of the step transforms.
+        """The end pose (R, p) in the start clamp's axes: the product of the step transforms.
         It depends on the unknowns and the reference curvature only, not on the clamp poses."""
-        R, p = self.step_transforms(control, data)
-        while R.shape[0] > 1:  # static shapes: pairwise products, log2(N) levels
-            if R.shape[0] % 2:
-                R = jnp.concatenate([R, jnp.eye(3, dtype=R.dtype)[None]])
-                p = jnp.concatenate([p, jnp.zeros((1, 3), p.dtype)])
-            R, p = compose((R[0::2], p[0::2]), (R[1::2], p[1::2]))
-        return R[0], p[0]
+        return product(*self.step_transforms(control, data))
 
     @staticmethod
     def _placed(R, p, data):
@@ -533,7 +529,7 @@ class DarbouxProblem:
         T = _se3_matrix(om.x)
         dT = jax.vmap(lambda d: jax.jvp(_se3_matrix, (om.x,), (d,))[1], in_axes=1, out_axes=-1)(om.d)
         dT = jnp.einsum("nabr,nry->naby", dT, D)
-        P = jax.lax.associative_scan(jnp.matmul, T)  # T_1 .. T_j
+        P = prefix_matmul(T)  # T_1 .. T_j
         G = P[-1]
         eye = jnp.eye(4, dtype=T.dtype)[None]
         before = jnp.concatenate([eye, P[:-1]])  # T_1 .. T_{j-1}
@@ -686,7 +682,8 @@ class DarbouxProblem:
 
     def shape_distance(self, za, zb, data):
         """Largest distance (units L) between the centre lines of two states."""
-        return jnp.max(jnp.linalg.norm(self._nodes(za, data) - self._nodes(zb, data), axis=1))
+        xa, xb = jax.vmap(self._nodes, (0, None))(jnp.stack([za, zb]), data)  # (one integration site)
+        return jnp.max(jnp.linalg.norm(xa - xb, axis=1))
 
     # ------------------------------------------------------------------ start state
     def initial_state(self, data):

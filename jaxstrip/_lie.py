@@ -17,12 +17,13 @@ import dataclasses
 import functools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._geometry import _hat
 
-__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "Jet", "jet_bracket", "exp_pairing_derivatives"]
+__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "prefix_compose", "product", "prefix_matmul", "small_matmul", "small_matvec", "Jet", "jet_bracket", "exp_pairing_derivatives"]
 
 # Gauss–Legendre nodes of the sixth-order Magnus step on [0, 1].
 MAGNUS_NODES = np.array([0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0])
@@ -195,9 +196,57 @@ def se3_exp(xi):
     return R, jnp.einsum("...ij,...j->...i", V, v)
 
 
+def small_matmul(A, B):
+    """A @ B for small matrices (..., m, k) @ (..., k, n), as a broadcast product and a sum.
+
+    XLA:CPU makes every dot a kernel (a library call) of its own; written element-wise, the
+    products of 3 x 3 and 4 x 4 blocks fuse with their neighbours (in a scan body: into one or two
+    kernels per step), which compiles and runs faster for blocks this small."""
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def small_matvec(A, v):
+    """A @ v for small matrices (..., m, k) and vectors (..., k) (see ``small_matmul``)."""
+    return jnp.sum(A * v[..., None, :], axis=-1)
+
+
 def compose(A, B):
     """(R_a, p_a) then (R_b, p_b) in body axes of a: (R_a R_b, p_a + R_a p_b)."""
     Ra, pa = A
     Rb, pb = B
-    return Ra @ Rb, pa + jnp.einsum("...ij,...j->...i", Ra, pb)
+    return small_matmul(Ra, Rb), pa + small_matvec(Ra, pb)
 
+
+def _identity(R, p):
+    return jnp.broadcast_to(jnp.eye(3, dtype=R.dtype), R.shape[1:]), jnp.zeros(p.shape[1:], p.dtype)
+
+
+def prefix_compose(R, p):
+    """Prefix products of rigid motions (R_j, p_j), j = 1..N (leading axis): (R_1 .. R_j, ...) for
+    every j, by a sequential scan.
+
+    Sequential rather than an associative scan (depth log N): the scan's body is a handful of
+    fused element-wise kernels, where the tree's levels of slices, products and interleaves
+    come to about 35 kernels for N = 60 (four times the compile time, twice the run time on a
+    CPU, and a jvp or a transpose doubles them again)."""
+    def step(acc, m):
+        acc = compose(acc, m)
+        return acc, acc
+
+    return jax.lax.scan(step, _identity(R, p), (R, p))[1]
+
+
+def product(R, p):
+    """The product (R_1 .. R_N, p) of rigid motions (R_j, p_j) (leading axis), by a sequential
+    scan (see ``prefix_compose``)."""
+    return jax.lax.scan(lambda acc, m: (compose(acc, m), None), _identity(R, p), (R, p))[0]
+
+
+def prefix_matmul(T):
+    """Prefix products T_1 .. T_j of small matrices T (N, k, k), by a sequential scan (see
+    ``prefix_compose``)."""
+    def step(acc, m):
+        acc = small_matmul(acc, m)
+        return acc, acc
+
+    return jax.lax.scan(step, jnp.eye(T.shape[-1], dtype=T.dtype), T)[1]

@@ -759,7 +759,11 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     def body(s):
         h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
         final = h_try >= 1.0
-        d = interpolate_data(data0, data, h_try)
+        # The stage's scene, and both ends of the predictor's difference quotient (below), in one
+        # batched interpolation (compiled once instead of three times).
+        eps = 1e-7
+        scenes = jax.vmap(lambda h: interpolate_data(data0, data, h))(jnp.stack([h_try, s.h + eps, s.h]))
+        d = jax.tree.map(lambda x: x[0], scenes)
         # The start state is taken as it is (tolerances inf: the stage only evaluates the
         # Hessian for the first predictor).  For a curved band the fitted unstressed arc satisfies
         # the discrete constraints only to discretisation accuracy, and flat states are where the
@@ -774,10 +778,8 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # system would be singular at the straight strip under end shortening (a bifurcation);
         # Phi's Hessian is not, and its tangent leans towards the branch the clamps' rotation
         # selects, so the continuation picks the branch connected to the unstressed strip.
-        eps = 1e-7
         # (Both ends of the difference in one batched evaluation: compiled once.)
-        pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), interpolate_data(data0, data, s.h + eps),
-                            interpolate_data(data0, data, s.h))
+        pair = jax.tree.map(lambda x: x[1:], scenes)
         gs, cs = jax.vmap(lambda d: grad_and_constraints(problem, st.z, d, st.lam, st.mu))(pair)
         dg = (gs[0] - gs[1]) / eps
         if problem.solve_start:

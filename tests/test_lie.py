@@ -12,7 +12,8 @@ import pytest
 
 import jaxstrip as js
 from jaxstrip import _compile, examples
-from jaxstrip._lie import Jet, exp_pairing_derivatives, jet_bracket, magnus6
+from jaxstrip._lie import (Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
+                           product, se3_exp, small_matmul, small_matvec)
 from jaxstrip._solve import _scene_data, make_any_problem
 
 
@@ -37,6 +38,44 @@ def test_exp_pairing_derivatives_against_the_matrix_exponential(angle):
         assert np.max(np.abs(g - g_ref)) <= 1e-13 * np.max(np.abs(g_ref))
         assert np.max(np.abs(H - H_ref)) <= 1e-13 * np.max(np.abs(H_ref))
         assert np.allclose(H, np.swapaxes(H, -1, -2), rtol=0, atol=1e-15 * np.max(np.abs(H)))
+
+
+def _motions(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return se3_exp(jnp.asarray(0.4 * rng.standard_normal((n, 6))))
+
+
+def test_sequential_products_of_rigid_motions_against_a_numpy_loop():
+    """prefix_compose, product and prefix_matmul against products accumulated one by one with
+    numpy's matmul (4 x 4 homogeneous matrices), and small_matmul / small_matvec against
+    numpy's; their jvp and vjp against central differences."""
+    R, p = _motions(37)
+    T = np.zeros((37, 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, p, 1.0
+    acc, ref = np.eye(4), []
+    for Tj in T:
+        acc = acc @ Tj
+        ref.append(acc)
+    ref = np.array(ref)
+    Rc, pc = prefix_compose(R, p)
+    assert np.max(np.abs(Rc - ref[:, :3, :3])) <= 1e-14 and np.max(np.abs(pc - ref[:, :3, 3])) <= 1e-14
+    Rn, pn = product(R, p)
+    assert np.max(np.abs(Rn - ref[-1, :3, :3])) <= 1e-14 and np.max(np.abs(pn - ref[-1, :3, 3])) <= 1e-14
+    assert np.max(np.abs(prefix_matmul(jnp.asarray(T)) - ref)) <= 1e-14
+    rng = np.random.default_rng(1)
+    A, B, v = rng.standard_normal((5, 3, 4)), rng.standard_normal((5, 4, 2)), rng.standard_normal((5, 4))
+    assert np.max(np.abs(small_matmul(A, B) - A @ B)) <= 1e-14
+    assert np.max(np.abs(small_matvec(A, v) - np.einsum("nij,nj->ni", A, v))) <= 1e-14
+    # Derivatives (the shape check differentiates node positions forward, users backward).
+    dR, dp = jnp.asarray(rng.standard_normal(R.shape)), jnp.asarray(rng.standard_normal(p.shape))
+    f = lambda R, p: prefix_compose(R, p)[1]  # noqa: E731
+    tangent = jax.jvp(f, (R, p), (dR, dp))[1]
+    h = 1e-6
+    fd = (f(R + h * dR, p + h * dp) - f(R - h * dR, p - h * dp)) / (2 * h)
+    assert np.max(np.abs(tangent - fd)) <= 1e-8 * np.max(np.abs(fd))
+    w = jnp.asarray(rng.standard_normal(p.shape))
+    gR, gp = jax.grad(lambda R, p: jnp.sum(w * f(R, p)), argnums=(0, 1))(R, p)
+    assert abs(float(jnp.sum(gR * dR) + jnp.sum(gp * dp) - jnp.sum(w * tangent))) <= 1e-10 * float(jnp.sum(jnp.abs(w * tangent)))
 
 
 def test_magnus_formula_on_jets_carries_its_exact_derivatives():
