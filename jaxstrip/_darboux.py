@@ -43,7 +43,7 @@ from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
 from ._geometry import frame_matrix, rotation_log, rotation_quaternion
 from ._lie import (MAGNUS_NODES, Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
-                   product, se3_exp)
+                   product, se3_exp, small_matmul, small_matvec)
 from ._scene import Discretisation, Model
 from ._structured import SpanHessian, make_layout
 
@@ -253,8 +253,8 @@ class DarbouxProblem:
         R, p = self.step_transforms(control, data)
         Rc, pc = prefix_compose(R, p)
         F0 = frame_matrix(data.t0, data.e0)
-        F = jnp.concatenate([F0[None], F0 @ Rc])
-        x = jnp.concatenate([data.p0[None], data.p0 + pc @ F0.T])
+        F = jnp.concatenate([F0[None], small_matmul(F0, Rc)])
+        x = jnp.concatenate([data.p0[None], data.p0 + small_matvec(F0, pc)])
         return F, x
 
     def end_transform(self, control, data):
@@ -266,7 +266,7 @@ class DarbouxProblem:
     def _placed(R, p, data):
         """A transform (R, p) in the start clamp's axes as a frame and position in the scene."""
         F0 = frame_matrix(data.t0, data.e0)
-        return F0 @ R, data.p0 + F0 @ p
+        return small_matmul(F0, R), data.p0 + small_matvec(F0, p)
 
     def end_pose(self, control, data):
         """Frame and position at s = 1."""
@@ -299,7 +299,7 @@ class DarbouxProblem:
         B = evaluate_basis(self.basis, nodes, 0)  # (m, 3, n)
         R, p = self._steps(B @ k, B @ a, data.kg0, hs[:, None])
         Fj = F[j]
-        return Fj @ R, x[j] + jnp.einsum("mij,mj->mi", Fj, p)
+        return small_matmul(Fj, R), x[j] + small_matvec(Fj, p)
 
     def sampled_poses(self, control, data):
         """Frames and positions (M, 3, 3), (M, 3) on the check grid (16 points per span), and their
@@ -317,8 +317,8 @@ class DarbouxProblem:
         (R, p), (dR, dp) = jax.jvp(partial, (B(k), B(a), jnp.asarray(self.sample_h)),
                                    (dB(k), dB(a), jnp.ones(j.shape[0], k.dtype)))
         Fj = F[j]
-        rot = lambda A: jnp.einsum("mij,mjk->mik", Fj, A)  # noqa: E731
-        move = lambda v: jnp.einsum("mij,mj->mi", Fj, v)  # noqa: E731
+        rot = lambda A: small_matmul(Fj, A)  # noqa: E731
+        move = lambda v: small_matvec(Fj, v)  # noqa: E731
         return (rot(R), x[j] + move(p)), (rot(dR), move(dp)), (F, x)
 
     # ------------------------------------------------------------------ functional
@@ -331,7 +331,7 @@ class DarbouxProblem:
         """The end conditions and the load potential of the end pose (F1, x1) in the scene's axes."""
         Fc = frame_matrix(data.t1, data.e1)
         axes = across_axes(Fc, data.a1) if self.loaded else Fc.T
-        c = jnp.concatenate([axes @ (x1 - data.p1), rotation_condition(Fc.T @ F1)])
+        c = jnp.concatenate([small_matvec(axes, x1 - data.p1), rotation_condition(small_matmul(Fc.T, F1))])
         load = -jnp.dot(data.f1, x1) if self.loaded else jnp.zeros((), x1.dtype)
         return c, load
 
@@ -663,8 +663,13 @@ class DarbouxProblem:
             f = self._density(data, v[0], v[1], v[2])[0]
             return f + RULING_REGULARISATION * (v[1] * v[1] + v[2] * v[2])
 
+        def gradient(v):  # (twice: the Hessian pass below returns it as its aux)
+            g = jax.grad(point)(v)
+            return g, g
+
         V = jnp.stack([kn, d0, d0p], axis=1)
-        return jax.vmap(jax.grad(point))(V), jax.vmap(jax.hessian(point))(V)
+        hp, gp = jax.vmap(jax.jacfwd(gradient, has_aux=True))(V)  # forward over reverse, one trace
+        return gp, hp
 
     def hessian(self, z, data, lam, mu):
         return self.hessian_and_jacobian(z, data, lam, mu)[0]

@@ -50,7 +50,7 @@ def rotation_matrix(w):
     a = jnp.where(small, 1.0 - th2 / 6.0, jnp.sin(th) / th)
     b = jnp.where(small, 0.5 - th2 / 24.0, (1.0 - jnp.cos(th)) / safe)
     K = _hat(w)
-    return jnp.eye(3) + a * K + b * (K @ K)
+    return jnp.eye(3) + a * K + b * jnp.sum(K[..., :, :, None] * K[..., None, :, :], axis=-2)  # (element-wise: see _lie.small_matmul)
 
 
 def rotation_quaternion(R):
@@ -65,9 +65,11 @@ def rotation_quaternion(R):
     tr = jnp.trace(R, axis1=-2, axis2=-1)
     R00, R11, R22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     pivots = jnp.stack([1.0 + tr, 1.0 + 2.0 * R00 - tr, 1.0 + 2.0 * R11 - tr, 1.0 + 2.0 * R22 - tr], -1)
-    k = jnp.argmax(pivots, axis=-1)
+    # The pivot chosen as a one-hot weight rather than a gather: its derivatives are then
+    # element-wise (a gather's transpose is a scatter, a costly kernel to compile).
+    pick = (jnp.arange(4) == jnp.argmax(pivots, axis=-1)[..., None]).astype(R.dtype)
     # The chosen pivot is >= 1: the floor only keeps the gradient of the square root finite.
-    r = jnp.sqrt(jnp.maximum(jnp.take_along_axis(pivots, k[..., None], -1)[..., 0], 1e-300))
+    r = jnp.sqrt(jnp.maximum(jnp.sum(pick * pivots, -1), 1e-300))
     a, b, c = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]  # 4 w (x, y, z)
     e, f, g = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]  # 4 (xy, xz, yz)
     rr = r * r
@@ -75,7 +77,7 @@ def rotation_quaternion(R):
                       jnp.stack([a, rr, e, f], -1),
                       jnp.stack([b, e, rr, g], -1),
                       jnp.stack([c, f, g, rr], -1)], -2)
-    q = jnp.take_along_axis(rows, k[..., None, None], -2)[..., 0, :] / (2.0 * r[..., None])
+    q = jnp.sum(pick[..., :, None] * rows, -2) / (2.0 * r[..., None])
     return q * jnp.where(q[..., :1] >= 0.0, 1.0, -1.0)
 
 

@@ -189,11 +189,11 @@ def se3_exp(xi):
     b = jnp.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - jnp.cos(t)) / safe2)
     c = jnp.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - jnp.sin(t)) / (safe2 * t))
     K = _hat(w)
-    K2 = K @ K
+    K2 = small_matmul(K, K)
     eye = jnp.eye(3, dtype=xi.dtype)
     R = eye + a * K + b * K2
     V = eye + b * K + c * K2
-    return R, jnp.einsum("...ij,...j->...i", V, v)
+    return R, small_matvec(V, v)
 
 
 def small_matmul(A, B):

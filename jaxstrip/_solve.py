@@ -363,10 +363,23 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
 
 
 def _warm_start(problem, scene, init, data, L):
-    """Start values (unknowns, multipliers, the clamp poses they are an equilibrium for) from ``init``."""
+    """Start values (unknowns, multipliers, the clamp poses they are an equilibrium for) from
+    ``init``: one jitted call (``_warm_start_compiled``) outside JAX transformations, where a
+    dozen small dispatches would cost more than the incremental solve's Newton steps."""
+    if _is_traced(scene, init, data, L):
+        return _warm_start_values(problem, scene, init, data, L)
+    return _warm_start_compiled(problem)(scene, init, data, L)
+
+
+@functools.lru_cache(maxsize=None)
+def _warm_start_compiled(problem):
+    return jax.jit(functools.partial(_warm_start_values, problem))
+
+
+def _warm_start_values(problem, scene, init, data, L):
     shift = (jnp.asarray(init.scene.start.position, float) - jnp.asarray(scene.start.position, float)) / L
     ratio = jnp.asarray(init.scene.strip.length, float) / L
-    old = _scene_data(init.scene)
+    old = scene_data(init.scene)
     if isinstance(problem, DarbouxProblem):
         # Intrinsic unknowns: the old dimensionless shape, placed at the new start.  Under load
         # control the end force starts at init's end reaction (init is an equilibrium under
@@ -418,7 +431,8 @@ def _inexact_start(problem, opts: SolverOptions):
         return None
     N = problem.n_free
     H0, _ = second_order_zeros(problem, opts.structured, N, jnp.float64)
-    return jnp.asarray(False), H0, jnp.zeros((problem.n_constraints, N))
+    # (A numpy boolean, like _exact_start's for a concrete init: the same call signature.)
+    return np.bool_(False), H0, jnp.zeros((problem.n_constraints, N))
 
 
 def _exact_start(problem, opts: SolverOptions, init: Solution):
@@ -436,7 +450,9 @@ def _exact_start(problem, opts: SolverOptions, init: Solution):
     H0 = init.span_hessian if opts.structured else init.hessian
     if not same or H0 is None:
         return None
-    exact = jnp.all(jnp.asarray(init.result) == 0)
+    # (On the host where init is concrete: a device computation would cost a dispatch.)
+    exact = (jnp.all(jnp.asarray(init.result) == 0) if _is_traced(init.result)
+             else np.all(np.asarray(init.result) == 0))
     return exact, H0, init.constraint_jacobian
 
 
