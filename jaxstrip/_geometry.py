@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "safe_norm",
@@ -29,16 +30,16 @@ def normalise(x, axis=-1):
     return x / jnp.maximum(safe_norm(x, axis=axis, keepdims=True), 1e-300)
 
 
+# [w]_x = sum_k w_k E_k: the generators of so(3), E[i, j, k] = -epsilon_ijk.
+_SO3_GENERATORS = -np.array([[[0, 0, 0], [0, 0, 1], [0, -1, 0]],
+                             [[0, 0, -1], [0, 0, 0], [1, 0, 0]],
+                             [[0, 1, 0], [-1, 0, 0], [0, 0, 0]]], dtype=float)
+
+
 def _hat(w):
-    z = jnp.zeros_like(w[..., 0])
-    return jnp.stack(
-        [
-            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
-            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
-            jnp.stack([-w[..., 1], w[..., 0], z], -1),
-        ],
-        -2,
-    )
+    """The cross-product matrix [w]_x (..., 3, 3), as a contraction with the constant generators
+    (one broadcast product and a sum: a short trace, and element-wise under autodiff)."""
+    return jnp.sum(w[..., None, None, :] * _SO3_GENERATORS.astype(w.dtype), -1)
 
 
 def rotation_matrix(w):
@@ -53,6 +54,18 @@ def rotation_matrix(w):
     return jnp.eye(3) + a * K + b * jnp.sum(K[..., :, :, None] * K[..., None, :, :], axis=-2)  # (element-wise: see _lie.small_matmul)
 
 
+# Shepperd's quaternion from R: 4 q_i^2 = 1 + P_i . diag(R) (q = (w, x, y, z)), and the products
+# 4 q_i q_j = sum_ab R_ab M[a, b, i, j] for i != j: 4 wx = R21 - R12, 4 wy = R02 - R20,
+# 4 wz = R10 - R01, 4 xy = R01 + R10, 4 xz = R02 + R20, 4 yz = R12 + R21.
+_QUATERNION_PIVOTS = np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
+_QUATERNION_PRODUCTS = np.zeros((3, 3, 4, 4))
+for (_i, _j), _terms in {(0, 1): ((2, 1, 1), (1, 2, -1)), (0, 2): ((0, 2, 1), (2, 0, -1)),
+                         (0, 3): ((1, 0, 1), (0, 1, -1)), (1, 2): ((0, 1, 1), (1, 0, 1)),
+                         (1, 3): ((0, 2, 1), (2, 0, 1)), (2, 3): ((1, 2, 1), (2, 1, 1))}.items():
+    for _a, _b, _sign in _terms:
+        _QUATERNION_PRODUCTS[_a, _b, _i, _j] = _QUATERNION_PRODUCTS[_a, _b, _j, _i] = _sign
+
+
 def rotation_quaternion(R):
     """Unit quaternion (w, x, y, z) of the rotation R (..., 3, 3), with w >= 0: R is the rotation
     by theta = 2 atan2(|(x, y, z)|, w) in [0, pi] about (x, y, z).
@@ -62,21 +75,18 @@ def rotation_quaternion(R):
     least 1) and the other three from the off-diagonal entries divided by it.  The usual
     w = sqrt(1 + tr R) / 2, (x, y, z) = vee(R - R^T) / (4 w) is 0 / 0 at a half turn, where rounding
     makes the axis, and anything built from it, vanish."""
-    tr = jnp.trace(R, axis1=-2, axis2=-1)
-    R00, R11, R22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    pivots = jnp.stack([1.0 + tr, 1.0 + 2.0 * R00 - tr, 1.0 + 2.0 * R11 - tr, 1.0 + 2.0 * R22 - tr], -1)
+    # 4 q_i^2 = pivot_i = 1 + P_i . diag(R), and 4 q_i q_j (i != j) = sum_ab R_ab M_abij, written
+    # as contractions with constant tensors (``_QUATERNION_PIVOTS``, ``_QUATERNION_PRODUCTS``).
+    diag = jnp.sum(R * jnp.eye(3, dtype=R.dtype), -1)  # (not jnp.diagonal: a gather)
+    pivots = 1.0 + jnp.sum(diag[..., None, :] * _QUATERNION_PIVOTS, -1)
     # The pivot chosen as a one-hot weight rather than a gather: its derivatives are then
     # element-wise (a gather's transpose is a scatter, a costly kernel to compile).
     pick = (jnp.arange(4) == jnp.argmax(pivots, axis=-1)[..., None]).astype(R.dtype)
     # The chosen pivot is >= 1: the floor only keeps the gradient of the square root finite.
     r = jnp.sqrt(jnp.maximum(jnp.sum(pick * pivots, -1), 1e-300))
-    a, b, c = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]  # 4 w (x, y, z)
-    e, f, g = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]  # 4 (xy, xz, yz)
-    rr = r * r
-    rows = jnp.stack([jnp.stack([rr, a, b, c], -1),  # row i: 4 q_i (w, x, y, z), with 4 q_i^2 = rr
-                      jnp.stack([a, rr, e, f], -1),
-                      jnp.stack([b, e, rr, g], -1),
-                      jnp.stack([c, f, g, rr], -1)], -2)
+    # Row i: 4 q_i (w, x, y, z), with 4 q_i^2 = r^2 on the diagonal.
+    rows = (jnp.sum(R[..., :, :, None, None] * _QUATERNION_PRODUCTS, axis=(-4, -3))
+            + (r * r)[..., None, None] * jnp.eye(4, dtype=R.dtype))
     q = jnp.sum(pick[..., :, None] * rows, -2) / (2.0 * r[..., None])
     return q * jnp.where(q[..., :1] >= 0.0, 1.0, -1.0)
 
