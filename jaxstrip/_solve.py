@@ -13,7 +13,7 @@ import numpy as np
 from ._compile import jit as _jit
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
-from ._geometry import frame_matrix, rotation_log, rotation_matrix, safe_norm
+from ._geometry import frame_matrix, rotation_log, safe_norm
 from ._darboux import DarbouxProblem, _regularity_variable, make_darboux_problem
 from ._planar import PlanarProblem, is_planar, make_planar_problem, planar_equilibrium
 from ._problem import Problem, SceneData, make_problem
@@ -35,10 +35,12 @@ def _is_traced(*trees):
 
 
 def _rotate_frame(data: SceneData, which: str, w):
-    R = rotation_matrix(w)
+    """A clamp's frame turned by the small rotation w, to first order: (I + [w]_x) t = t + w x t.
+    Only its derivative at w = 0 is used (the reactions), where it equals exp([w]_x)'s."""
+    turn = lambda v: v + jnp.cross(w, v)  # noqa: E731
     if which == "start":
-        return dataclasses.replace(data, t0=R @ data.t0, e0=R @ data.e0)
-    return dataclasses.replace(data, t1=R @ data.t1, e1=R @ data.e1)
+        return dataclasses.replace(data, t0=turn(data.t0), e0=turn(data.e0))
+    return dataclasses.replace(data, t1=turn(data.t1), e1=turn(data.e1))
 
 
 def _reactions(problem: Problem, z, data, lam, mu):
