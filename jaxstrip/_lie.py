@@ -23,7 +23,8 @@ import numpy as np
 
 from ._geometry import _hat
 
-__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "prefix_compose", "product", "prefix_matmul", "small_matmul", "small_matvec", "Jet", "jet_bracket", "exp_pairing_derivatives"]
+__all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "prefix_compose", "product", "prefix_matmul",
+           "small_matmul", "small_matvec", "Jet", "jet_bracket", "exp_pairing_derivatives"]
 
 # Gauss–Legendre nodes of the sixth-order Magnus step on [0, 1].
 MAGNUS_NODES = np.array([0.5 - np.sqrt(15.0) / 10.0, 0.5, 0.5 + np.sqrt(15.0) / 10.0])
@@ -227,8 +228,8 @@ def prefix_compose(R, p):
 
     Sequential rather than an associative scan (depth log N): the scan's body is a handful of
     fused element-wise kernels, where the tree's levels of slices, products and interleaves
-    come to about 35 kernels for N = 60 (four times the compile time, twice the run time on a
-    CPU, and a jvp or a transpose doubles them again)."""
+    make many (for N = 60 on XLA:CPU: 9 kernels against 62, 60 against 364 ms to compile, 12
+    against 32 us to run; under a jvp about 20 kernels against 135)."""
     def step(acc, m):
         acc = compose(acc, m)
         return acc, acc
