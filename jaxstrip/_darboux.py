@@ -41,7 +41,7 @@ import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import wunderlich_V
-from ._geometry import frame_matrix, rotation_log, rotation_quaternion
+from ._geometry import _SO3_GENERATORS, frame_matrix, rotation_log, rotation_quaternion
 from ._lie import (MAGNUS_NODES, Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
                    product, se3_exp, small_matmul, small_matvec)
 from ._scene import Discretisation, Model
@@ -80,10 +80,11 @@ def _regularity_variable(data, d0, d0p):
     return data.wbar * (d0p - data.kg0 * (1.0 + d0 * d0))
 
 
-# Generators hat(e_p) of se(3) as 4 x 4 matrices, twists ordered (omega, v).
+# Generators hat(e_p) of se(3) as 4 x 4 matrices, twists ordered (omega, v): so(3)'s [e_i]_x,
+# and the translations.
 _SE3_GENERATORS = np.zeros((6, 4, 4))
-for _i, (_r, _c) in enumerate(((2, 1), (0, 2), (1, 0))):
-    _SE3_GENERATORS[_i, _r, _c], _SE3_GENERATORS[_i, _c, _r] = 1.0, -1.0
+_SE3_GENERATORS[:3, :3, :3] = np.moveaxis(_SO3_GENERATORS, -1, 0)
+for _i in range(3):
     _SE3_GENERATORS[3 + _i, _i, 3] = 1.0
 
 

@@ -14,6 +14,8 @@ __all__ = [
     "minimal_rotation",
     "clamp_frame",
     "frame_matrix",
+    "small_matmul",
+    "small_matvec",
 ]
 
 
@@ -42,6 +44,20 @@ def _hat(w):
     return jnp.sum(w[..., None, None, :] * _SO3_GENERATORS.astype(w.dtype), -1)
 
 
+def small_matmul(A, B):
+    """A @ B for small matrices (..., m, k) @ (..., k, n), as a broadcast product and a sum.
+
+    XLA:CPU makes every dot a kernel (a library call) of its own; written element-wise, the
+    products of 3 x 3 and 4 x 4 blocks fuse with their neighbours (in a scan body: into one or two
+    kernels per step), which compiles and runs faster for blocks this small."""
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def small_matvec(A, v):
+    """A @ v for small matrices (..., m, k) and vectors (..., k) (see ``small_matmul``)."""
+    return jnp.sum(A * v[..., None, :], axis=-1)
+
+
 def rotation_matrix(w):
     """exp([w]_x): rotation by the angle |w| about the axis w/|w| (Rodrigues), smooth at w = 0."""
     th2 = jnp.sum(w * w, axis=-1)[..., None, None]
@@ -51,7 +67,7 @@ def rotation_matrix(w):
     a = jnp.where(small, 1.0 - th2 / 6.0, jnp.sin(th) / th)
     b = jnp.where(small, 0.5 - th2 / 24.0, (1.0 - jnp.cos(th)) / safe)
     K = _hat(w)
-    return jnp.eye(3) + a * K + b * jnp.sum(K[..., :, :, None] * K[..., None, :, :], axis=-2)  # (element-wise: see _lie.small_matmul)
+    return jnp.eye(3) + a * K + b * small_matmul(K, K)
 
 
 # Shepperd's quaternion from R: 4 q_i^2 = 1 + P_i . diag(R) (q = (w, x, y, z)), and the products

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._geometry import _hat
+from ._geometry import _hat, small_matmul, small_matvec
 
 __all__ = ["bracket", "se3_exp", "magnus6", "MAGNUS_NODES", "compose", "prefix_compose", "product", "prefix_matmul",
            "small_matmul", "small_matvec", "Jet", "jet_bracket", "exp_pairing_derivatives"]
@@ -195,20 +195,6 @@ def se3_exp(xi):
     R = eye + a * K + b * K2
     V = eye + b * K + c * K2
     return R, small_matvec(V, v)
-
-
-def small_matmul(A, B):
-    """A @ B for small matrices (..., m, k) @ (..., k, n), as a broadcast product and a sum.
-
-    XLA:CPU makes every dot a kernel (a library call) of its own; written element-wise, the
-    products of 3 x 3 and 4 x 4 blocks fuse with their neighbours (in a scan body: into one or two
-    kernels per step), which compiles and runs faster for blocks this small."""
-    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
-
-
-def small_matvec(A, v):
-    """A @ v for small matrices (..., m, k) and vectors (..., k) (see ``small_matmul``)."""
-    return jnp.sum(A * v[..., None, :], axis=-1)
 
 
 def compose(A, B):

@@ -375,7 +375,7 @@ def _warm_start(problem, scene, init, data, L):
 
 @functools.lru_cache(maxsize=None)
 def _warm_start_compiled(problem):
-    return jax.jit(functools.partial(_warm_start_values, problem))
+    return _jit(functools.partial(_warm_start_values, problem))
 
 
 def _warm_start_values(problem, scene, init, data, L):
