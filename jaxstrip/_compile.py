@@ -12,6 +12,7 @@ own ``jax.jit`` the outer program's options apply (jaxstrip's inner jits are inl
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 
 import jax
@@ -22,7 +23,7 @@ except ImportError:  # pragma: no cover
     def _top_level():
         return False
 
-__all__ = ["jit", "compiler_options"]
+__all__ = ["jit", "jit_chain", "compiler_options"]
 
 CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
@@ -63,3 +64,65 @@ class _Jitted:
 def jit(f, **kwargs):
     """``jax.jit`` with ``compiler_options()`` where jax allows them (``_Jitted``)."""
     return _Jitted(f, **kwargs)
+
+
+def _signature(leaf):
+    """What a compiled program's input depends on: shape, dtype and weak type (attribute reads,
+    about 0.3 us a leaf; ``jax.typeof`` costs ten times that)."""
+    shape = getattr(leaf, "shape", None)
+    if shape is None:  # a Python scalar
+        return jax.typeof(leaf)
+    return shape, leaf.dtype, getattr(leaf, "weak_type", False)
+
+
+class _Chained:
+    """``second(first(*args), *args)`` as two jitted programs, compiled concurrently.
+
+    Why: XLA compiles a program mostly on one thread (its HLO passes; code generation uses two),
+    and its passes cost more than linearly in the program's size.  The solve's continuation loop
+    and its end-of-solve diagnostics compiled as two programs, the second on a worker thread
+    while the first compiles (XLA releases the GIL), start about a fifth sooner than one program
+    holding both (docs/benchmark.md, session 12).  A call costs one more dispatch (about 15 us).
+
+    Outside JAX transformations the two compiled executables are kept per input signature (the
+    tree structure, shapes, dtypes and weak types of ``args``; a new signature compiles anew, like
+    ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
+    """
+
+    def __init__(self, first, second):
+        self._first = _Jitted(first)
+        self._second = _Jitted(second)
+        self._programs = {}
+        functools.update_wrapper(self, first)
+
+    def __call__(self, *args):
+        if not _top_level():
+            return self._second(self._first(*args), *args)
+        leaves, tree = jax.tree.flatten(args)
+        key = (tree, tuple(_signature(x) for x in leaves))
+        programs = self._programs.get(key)
+        if programs is None:
+            programs = self._programs[key] = self._compile(args)
+        first, second = programs
+        return second(first(*args), *args)
+
+    def _compile(self, args):
+        lowered = self._first.lower(*args)
+        # (The second program's inputs are the first's outputs, as abstract values.)
+        after = self._second.lower(lowered.out_info, *args)
+        with concurrent.futures.ThreadPoolExecutor(1) as worker:
+            pending = worker.submit(after.compile)
+            first = lowered.compile()
+            return first, pending.result()
+
+    def lower(self, *args):
+        """The first program, lowered (its compile time is the chain's, the second in parallel)."""
+        return self._first.lower(*args)
+
+    def _cache_size(self):
+        return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
+
+
+def jit_chain(first, second):
+    """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``)."""
+    return _Chained(first, second)

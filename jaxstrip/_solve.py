@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._compile import jit as _jit
+from ._compile import jit as _jit, jit_chain as _jit_chain
 from ._basis import make_basis
 from ._energy import local_values, point_quantities_batched
 from ._geometry import frame_matrix, rotation_log, safe_norm
@@ -228,18 +228,23 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
 
 @functools.lru_cache(maxsize=None)
 def _compiled(problem: Problem, opts: SolverOptions):
-    """The jitted solve for one discretisation, model and method (cached)."""
+    """The jitted solve for one discretisation, model and method (cached): the continuation loop
+    and the end of the solve as two programs compiled concurrently (``_compile.jit_chain``)."""
 
-    def run(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
+    def loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
         # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
         stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
-        out = _finish(problem, stage.z, stage.lam, stage.mu, stage.result, data, as_dense(stage.hessian),
-                      stage.jacobian, steps, stages, bending_stiffness, length, closure_tolerance(tols.constraint))
-        # The structured Hessian too, for a later exact warm start (``_exact_start``).
-        return (*out, jax.lax.stop_gradient(stage.hessian) if opts.structured else None)
+        return stage.z, stage.lam, stage.mu, stage.result, stage.hessian, stage.jacobian, steps, stages
 
-    return _jit(run)
+    def finish(found, z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
+        z, lam, mu, result, H, C, steps, stages = found
+        out = _finish(problem, z, lam, mu, result, data, as_dense(H), C, steps, stages,
+                      bending_stiffness, length, closure_tolerance(tols.constraint))
+        # The structured Hessian too, for a later exact warm start (``_exact_start``).
+        return (*out, jax.lax.stop_gradient(H) if opts.structured else None)
+
+    return _jit_chain(loop, finish)
 
 
 @functools.lru_cache(maxsize=None)

@@ -143,3 +143,35 @@ def test_compiler_options_apply_on_cpu_and_fall_back_where_refused(monkeypatch):
         assert float(_compile.jit(lambda x: 2.0 * x)(3.0)) == 6.0
     finally:
         _compile.compiler_options.cache_clear()
+
+
+def test_chained_programs_equal_their_composition_and_compile_once_per_signature():
+    """``jit_chain(first, second)`` is ``second(first(*args), *args)``: at top level two compiled
+    executables per input signature (a new shape or dtype compiles anew, the same one reuses
+    them), inside jit, vmap and grad the plain composition traced into the outer program."""
+    def first(x, y):
+        return jnp.sin(x) * y, jnp.sum(x)
+
+    def second(out, x, y):
+        u, s = out
+        return u + s * y, jnp.cos(s)
+
+    chain = _compile.jit_chain(first, second)
+    x, y = jnp.linspace(0.0, 1.0, 5), jnp.arange(5.0)
+
+    def reference(x, y):
+        return second(first(x, y), x, y)
+
+    for got, want in zip(chain(x, y), reference(x, y)):
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+    assert chain._cache_size() == 1
+    chain(x + 1.0, 2.0 * y)
+    assert chain._cache_size() == 1
+    chain(x[:3], y[:3])  # (another shape: another pair of programs)
+    assert chain._cache_size() == 2
+    jitted = jax.jit(lambda x, y: chain(x, y)[0])(x, y)
+    np.testing.assert_allclose(jitted, reference(x, y)[0], rtol=1e-15)
+    batched = jax.vmap(lambda x: chain(x, y)[1])(jnp.stack([x, 2 * x]))
+    np.testing.assert_allclose(batched, [reference(x, y)[1], reference(2 * x, y)[1]], rtol=1e-15)
+    g = jax.grad(lambda x: chain(x, y)[1])(x)
+    np.testing.assert_allclose(g, jax.grad(lambda x: reference(x, y)[1])(x), rtol=1e-15)
