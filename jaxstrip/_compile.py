@@ -80,9 +80,9 @@ class _Chained:
 
     Why: XLA compiles a program mostly on one thread (its HLO passes; code generation uses two),
     and its passes cost more than linearly in the program's size.  The solve's continuation loop
-    and its end-of-solve diagnostics compiled as two programs, the second on a worker thread
-    while the first compiles (XLA releases the GIL), start about a fifth sooner than one program
-    holding both (docs/benchmark.md, session 12).  A call costs one more dispatch (about 15 us).
+    and its end-of-solve diagnostics compiled as two programs, the first on a worker thread
+    while this one traces and compiles the second (XLA releases the GIL), start about a fifth
+    sooner than one program holding both (docs/benchmark.md, session 12).  A call costs one more dispatch (about 15 us).
 
     Outside JAX transformations the two compiled executables are kept per input signature (the
     tree structure, shapes, dtypes and weak types of ``args``; a new signature compiles anew, like
@@ -108,12 +108,12 @@ class _Chained:
 
     def _compile(self, args):
         lowered = self._first.lower(*args)
-        # (The second program's inputs are the first's outputs, as abstract values.)
-        after = self._second.lower(lowered.out_info, *args)
         with concurrent.futures.ThreadPoolExecutor(1) as worker:
-            pending = worker.submit(after.compile)
-            first = lowered.compile()
-            return first, pending.result()
+            # The first compiles on the worker while this thread traces the second (its inputs
+            # are the first's outputs, as abstract values) and then compiles it.
+            pending = worker.submit(lowered.compile)
+            second = self._second.lower(lowered.out_info, *args).compile()
+            return pending.result(), second
 
     def lower(self, *args):
         """The first program, lowered (its compile time is the chain's, the second in parallel)."""

@@ -585,6 +585,36 @@ class DarbouxProblem:
             out["g_twist"] = jnp.einsum("ab,pab->p", G.T @ W2, gens)
         return out
 
+    def pose_gradients(self, z, lam, mu, C, scenes):
+        """``grad_and_constraints`` at the unknowns z for stacked scenes near the last one, the
+        scene z was solved for with constraint Jacobian C: without integrating, for the
+        continuation's predictor (its difference quotient in h) where the homotopy moves the
+        clamps and the width but not the reference curvature.
+
+        At fixed z the end transform G is fixed (it depends on z and kg0 only), so the scene
+        changes c = c(G, d) and C = A(G, d) J (A: c's derivative in the end pose's body velocity,
+        6 x 6 for a clamped end; J: G's in z) only through the end conditions in the end pose:
+        C(d) = A(d) A(d_ref)^-1 C, and grad Phi(d) = grad Xi(z, d) + C(d)^T (lam + mu c(d)).  G is
+        taken as the reference scene's end clamp pose, which the converged stage meets to its
+        constraint tolerance (an error of that order in the predictor).  Clamped ends only (under
+        load control A has five rows)."""
+        ref = jax.tree.map(lambda x: x[-1], scenes)
+        F0 = frame_matrix(ref.t0, ref.e0)
+        R = small_matmul(F0.T, frame_matrix(ref.t1, ref.e1))
+        p = small_matvec(F0.T, ref.p1 - ref.p0)
+        G = jnp.concatenate([jnp.concatenate([R, p[:, None]], 1), jnp.eye(4, dtype=R.dtype)[3:]], 0)
+        gens = jnp.asarray(_SE3_GENERATORS)
+
+        def conditions(d):
+            at = lambda xi: self._end_conditions(G + G @ jnp.einsum("p,pab->ab", xi, gens), d)[0]  # noqa: E731
+            xi0 = jnp.zeros(6, R.dtype)
+            return at(xi0), jax.jacfwd(at)(xi0)
+
+        cs, As = jax.vmap(conditions)(scenes)
+        Cs = As @ jnp.linalg.solve(As[-1], C)
+        gE = jax.vmap(lambda d: jax.grad(self.energy)(z, d))(scenes)
+        return gE + jnp.einsum("kmn,km->kn", Cs, lam + mu * cs), cs
+
     def structured_derivatives(self, z, data, lam, mu):
         """``derivatives`` with the Hessian kept in its structure (``_structured.SpanHessian``:
         span blocks, the prefix-sum coupling Q, the end curvature T = Sg + mu A^T A), so that a
@@ -747,7 +777,13 @@ class DarbouxProblem:
             limit = 0.5 / (data.wbar * 10.0 + 1e-300)
             a = jnp.clip(eta[best], -limit, limit) * ramp
         control = (k, a)
-        F1s, x1s = self.end_pose(control, data)
+        if self.model.clamp_ruling == "fixed":
+            F1s, x1s = self.end_pose(control, data)
+        else:
+            # The uniform state's end pose is the grid's closed form: the integrator is exact for
+            # a constant Darboux vector (to 1e-15), and this keeps the integration out of the
+            # start program (0.4 s of its compile time).
+            F1s, x1s = self._placed(R[best], p[best], data)
         return control, (x1s, F1s[:, 0], F1s[:, 1])
 
     # ------------------------------------------------------------------ evaluation

@@ -417,6 +417,20 @@ def _warm_start_values(problem, scene, init, data, L):
 STRUCTURED_MIN_CONTROL = 48
 
 
+def _curvature_changes(scene, init):
+    """Whether the continuation from ``init`` changes the dimensionless reference curvature
+    kappa_g0 L (``SolverOptions.curvature_path``), or may (traced).  The default start keeps the
+    scene's."""
+    if init is None:
+        return False
+    a, b = init.scene.strip, scene.strip
+    if _is_traced(a.reference_curvature, a.length, b.reference_curvature, b.length):
+        return True
+    # (As ``scene_data`` computes it: the same float64 product.)
+    kg = lambda st: np.float64(st.reference_curvature) * np.float64(st.length)  # noqa: E731
+    return bool(kg(a) != kg(b))
+
+
 def _structured(problem, method, constraints, stationary):
     return (isinstance(problem, DarbouxProblem) and problem.formulation == "darboux" and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary
@@ -603,7 +617,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     if penalty is not None:
         raise InvalidSceneError("penalty= applies to method='ipopt' only (newton and lbfgs raise their weights on a schedule)")
     opts = SolverOptions(method=method, constraints=constraints, stationary=bool(stationary),
-                         structured=_structured(problem, method, constraints, stationary))
+                         structured=_structured(problem, method, constraints, stationary),
+                         curvature_path=_curvature_changes(scene, init))
     if (isinstance(problem, PlanarProblem) and not problem.loaded and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary and concrete):
         sol = _solve_planar(scene, problem, init, tol, data, L)

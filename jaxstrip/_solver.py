@@ -106,6 +106,11 @@ class SolverOptions:
     # it by the O(n) Riccati recursion (``_structured.py``) instead of as a dense matrix (set by
     # ``solve`` from the problem size: ``_solve.STRUCTURED_MIN_CONTROL``).
     structured: bool = False
+    # The homotopy changes the (dimensionless) reference curvature too (a warm start from a
+    # Solution of another kg0 L, set by ``solve``): the predictor then differentiates the gradient
+    # through the integrator.  Otherwise the Darboux formulation's clamped-end predictor needs no
+    # integration (``pose_gradients``: a smaller, faster program).
+    curvature_path: bool = False
 
 
 
@@ -753,6 +758,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     Solution's), and the re-solve at h = 0 is skipped: the first stage predicts from it at once.
     It would only evaluate the same derivatives again (a third of an incremental solve's time).
     """
+    # (The predictor's gradients without integrating, where the problem has them: ``pose_gradients``.)
+    by_poses = (hasattr(problem, "pose_gradients") and not getattr(problem, "loaded", False)
+                and not opts.curvature_path)
+
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
 
@@ -780,7 +789,10 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         # selects, so the continuation picks the branch connected to the unstressed strip.
         # (Both ends of the difference in one batched evaluation: compiled once.)
         pair = jax.tree.map(lambda x: x[1:], scenes)
-        gs, cs = jax.vmap(lambda d: grad_and_constraints(problem, st.z, d, st.lam, st.mu))(pair)
+        if by_poses:
+            gs, cs = problem.pose_gradients(st.z, st.lam, st.mu, st.jacobian, pair)
+        else:
+            gs, cs = jax.vmap(lambda d: grad_and_constraints(problem, st.z, d, st.lam, st.mu))(pair)
         dg = (gs[0] - gs[1]) / eps
         if problem.solve_start:
             # Regular start (no bifurcation at the start state): the tangent of the full KKT

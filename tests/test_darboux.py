@@ -196,6 +196,68 @@ def test_warm_start_from_another_width_continues_in_the_width(example_solution):
     assert np.max(np.abs(xa - xb)) < 1e-7 * float(st.length)
 
 
+def test_predictor_gradients_without_integrating_equal_the_integrated_ones(example_solution):
+    """The continuation's predictor differentiates grad Phi and c in the homotopy parameter at
+    fixed unknowns.  ``pose_gradients`` does it through the end conditions in the end pose only
+    (no integration); its difference quotient for a move of both clamps and a change of width
+    equals that of the gradients through the integrator (``grad_and_constraints``) to the
+    quotient's own accuracy."""
+    import jax
+
+    from jaxstrip._solver import grad_and_constraints, interpolate_data
+
+    name, scene, sol = example_solution
+    P = sol.meta.problem
+    data = scene_data(scene)
+    z = P.compress(sol.control, data)
+    L = float(scene.strip.length)
+    st = scene.strip
+    moved = js.Scene(js.Strip(st.length, 1.1 * st.width, st.thickness, st.youngs_modulus, st.poisson_ratio,
+                              st.reference_curvature),
+                     js.Clamp(np.asarray(scene.start.position) + np.array([0.01, 0.0, -0.02]) * L,
+                              scene.start.tangent, scene.start.width_direction),
+                     js.Clamp(np.asarray(scene.end.position) + np.array([0.02, -0.01, 0.03]) * L,
+                              scene.end.tangent, scene.end.width_direction))
+    eps = 1e-7
+    pair = jax.vmap(lambda h: interpolate_data(data, scene_data(moved), h))(jnp.array([eps, 0.0]))
+    g_ref, c_ref = jax.vmap(lambda d: grad_and_constraints(P, z, d, sol.multipliers, sol.penalty))(pair)
+    g, c = P.pose_gradients(z, sol.multipliers, sol.penalty, sol.constraint_jacobian, pair)
+    dg_ref, dg = (g_ref[0] - g_ref[1]) / eps, (g[0] - g[1]) / eps
+    assert np.max(np.abs(dg - dg_ref)) <= 1e-7 * np.max(np.abs(dg_ref))
+    dc_ref, dc = (c_ref[0] - c_ref[1]) / eps, (c[0] - c[1]) / eps
+    assert np.max(np.abs(dc - dc_ref)) <= 1e-9 * np.max(np.abs(dc_ref))
+
+
+def test_warm_start_across_reference_curvature_differentiates_through_the_integrator():
+    """A warm start from a Solution of another dimensionless reference curvature kappa_g0 L
+    changes the end transform along the homotopy, which ``pose_gradients`` does not see: solve
+    then takes the integrating predictor (``curvature_path``) and reaches the equilibrium of the
+    default start."""
+    import jax
+
+    scene = examples.curved()
+    st = scene.strip
+    sol = js.solve(scene)
+    assert not _solve._curvature_changes(scene, None) and not _solve._curvature_changes(scene, sol)
+    bent = js.Scene(js.Strip(st.length, st.width, st.thickness, st.youngs_modulus, st.poisson_ratio,
+                             1.05 * st.reference_curvature), scene.start, scene.end)
+    assert _solve._curvature_changes(bent, sol)
+    longer = js.Scene(js.Strip(1.01 * st.length, st.width, st.thickness, st.youngs_modulus, st.poisson_ratio,
+                               st.reference_curvature), scene.start, scene.end)
+    assert _solve._curvature_changes(longer, sol)  # (kappa_g0 L, dimensionless)
+    seen = []  # traced: a curvature without a value may change
+    jax.eval_shape(lambda k: seen.append(_solve._curvature_changes(dataclasses.replace(
+        scene, strip=dataclasses.replace(st, reference_curvature=k)), sol)) or k, 1.0)
+    assert seen == [True]
+    warm = js.solve(bent, init=sol)
+    cold = js.solve(bent)
+    assert warm.converged and cold.converged
+    assert abs(float(warm.energy) - float(cold.energy)) <= 1e-10 * abs(float(cold.energy))
+    _, xa, _ = warm.sample(41)
+    _, xb, _ = cold.sample(41)
+    assert np.max(np.abs(xa - xb)) < 1e-7 * float(st.length)
+
+
 def test_3d_examples_meet_the_constraints(example_solution):
     name, scene, sol = example_solution
     st = sol.stats
