@@ -104,6 +104,8 @@ class PlanarProblem(DarbouxProblem):
     # No one-pass derivatives (the Darboux problem's are for its six spatial conditions): the
     # general driver evaluates gradient, constraints and ``hessian_and_jacobian`` separately.
     derivatives = None
+    # (Nor the predictor's gradients without integrating: they are for the six spatial conditions.)
+    pose_gradients = None
     # (The Darboux formulation's reactions from its end transform do not apply: the planar
     # reduction's end conditions are closed forms, differentiated directly.)
     pose_objective = None

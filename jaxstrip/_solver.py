@@ -759,7 +759,7 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
     It would only evaluate the same derivatives again (a third of an incremental solve's time).
     """
     # (The predictor's gradients without integrating, where the problem has them: ``pose_gradients``.)
-    by_poses = (hasattr(problem, "pose_gradients") and not getattr(problem, "loaded", False)
+    by_poses = (getattr(problem, "pose_gradients", None) is not None and not getattr(problem, "loaded", False)
                 and not opts.curvature_path)
 
     def cond(s):
