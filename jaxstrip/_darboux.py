@@ -466,6 +466,16 @@ class DarbouxProblem:
 
         return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
 
+    @property
+    def step_selection(self):
+        """One-hot (N, 2q, n_free): row a of step j selects its control y_j[a] ([kappa_n, d0]
+        order, ``_end_pieces``' ycols) among the free unknowns (zero for a clamped value)."""
+        n, N = self.n, self.step_cols.shape[0]
+        ycols = np.concatenate([self.step_cols, self.step_cols + n], axis=1)
+        S = np.zeros((N, ycols.shape[1], 2 * n))
+        S[np.arange(N)[:, None], np.arange(ycols.shape[1])[None, :], ycols] = 1.0
+        return S[:, :, np.asarray(self.free_full)]
+
     def end_derivatives(self, z, data, lam, mu=None):
         r"""The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
         lam . c + load potential (n_free, n_free), without differentiating through the product
@@ -486,26 +496,23 @@ class DarbouxProblem:
         K_k = sum_{j<k} eta_j and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6).  The last is psi's
         own curvature in the end pose (the rotational conditions are not affine in G).  O(N n)
         work instead of n passes of forward mode over the whole integrator."""
-        n = self.n
         e = self._end_pieces(z, data, lam, mu)
-        T, eta, Q = e["T"], e["eta"], e["Q"]
-        ycols = e["ycols"]
-        # Scattered into the 2n full controls: J_j (N, 6, 2n); the Jacobian of G in end axes.
-        Jsc = jnp.zeros((self.n_steps, 6, 2 * n), T.dtype).at[
-            jnp.arange(self.n_steps)[:, None, None], jnp.arange(6)[None, :, None], ycols[:, None, :]].add(eta)
-        J = jnp.sum(Jsc, axis=0)
-        free = jnp.asarray(self.free_full)
-        C = (e["A"] @ J)[:, free]
-        Hf = jnp.zeros((2 * n, 2 * n), T.dtype).at[ycols[:, :, None], ycols[:, None, :]].add(e["hj"])
+        eta = e["eta"]
+        # Each step's controls y_j among the free unknowns: a constant one-hot S_j (2q, n_free), so
+        # that scattering and assembling are contractions (dots), not scatter-adds (slow on CPU).
+        S = jnp.asarray(self.step_selection)
+        Js = jnp.einsum("npa,nam->npm", eta, S)  # (N, 6, n_free)
+        J = jnp.sum(Js, axis=0)  # the Jacobian of G in end axes
+        C = e["A"] @ J
+        H = jnp.einsum("nam,nak->mk", S, jnp.einsum("nab,nbk->nak", e["hj"], S))
         # Cross terms j < k.
-        K = jnp.cumsum(Jsc, axis=0) - Jsc
-        M = jnp.einsum("npc,pq,nqm->ncm", K, Q, eta)  # (N, 2n, 2q)
-        X = jnp.zeros((2 * n, 2 * n), T.dtype).at[:, ycols.reshape(-1)].add(
-            jnp.transpose(M, (1, 0, 2)).reshape(2 * n, -1))
-        Hf = Hf + X + X.T + J.T @ e["Sg"] @ J
+        K = jnp.cumsum(Js, axis=0) - Js
+        M = jnp.einsum("npc,pq,nqa->nca", K, e["Q"], eta)  # (N, n_free, 2q)
+        X = jnp.einsum("nca,nak->ck", M, S)
+        H = H + X + X.T + J.T @ e["Sg"] @ J
         if mu is None:
-            return e["c"], C, Hf[free][:, free]
-        return e["c"], C, Hf[free][:, free], (e["g_twist"] @ J)[free]
+            return e["c"], C, H
+        return e["c"], C, H, e["g_twist"] @ J
 
     def _end_pieces(self, z, data, lam, mu):
         """The per-step pieces of ``end_derivatives`` (its docstring has the formulas): the end

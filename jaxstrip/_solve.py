@@ -359,7 +359,7 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
     if init is None:
         out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, PLANAR_FIRST_STEP)
     else:
-        z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
+        z0, lam0, data0 = _warm_start(problem, scene, init, data, L, False)  # (concrete scenes only)
         out = _compiled_planar(problem, opts, False)(scene, tol, z0, lam0, data0, 1.0)
     control, lam, mu, result, energy, reactions, diag, H, C, accept = out
     if not bool(accept):
@@ -369,11 +369,12 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
                     _Meta(problem, "newton", "augmented_lagrangian", driver="planar"), H, C)
 
 
-def _warm_start(problem, scene, init, data, L):
+def _warm_start(problem, scene, init, data, L, traced):
     """Start values (unknowns, multipliers, the clamp poses they are an equilibrium for) from
     ``init``: one jitted call (``_warm_start_compiled``) outside JAX transformations, where a
-    dozen small dispatches would cost more than the incremental solve's Newton steps."""
-    if _is_traced(scene, init, data, L):
+    dozen small dispatches would cost more than the incremental solve's Newton steps.
+    ``traced``: whether the scene or init is (data and L follow from the scene)."""
+    if traced:
         return _warm_start_values(problem, scene, init, data, L)
     return _warm_start_compiled(problem)(scene, init, data, L)
 
@@ -587,7 +588,10 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
             "equal width directions, reference_curvature 0); use model=jaxstrip.Model() for this scene"
             + (" and a Solution of the full model as init" if init is not None else ""))
     problem = make_any_problem(discretisation, model, loaded)
-    L = jnp.asarray(scene.strip.length, float)
+    traced = not concrete
+    # (Concrete scalars as NumPy values: the compiled call transfers them with its other inputs,
+    # where a jnp.asarray would be a dispatch of its own.)
+    L = jnp.asarray(scene.strip.length, float) if traced else np.asarray(scene.strip.length, float)
     if init is not None:
         from_planar = (init.meta.problem.formulation == "planar" and isinstance(problem, DarbouxProblem)
                        and problem.formulation == "darboux" and model.clamp_ruling == "free"
@@ -630,16 +634,15 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         lam0 = jnp.zeros(problem.n_constraints)
         first_step = opts.first_step
     else:
-        z0, lam0, data0 = _warm_start(problem, scene, init, data, L)
+        z0, lam0, data0 = _warm_start(problem, scene, init, data, L, traced)
         first_step = 1.0
         start = _exact_start(problem, opts, init)
     if start is None:
         start = _inexact_start(problem, opts)
     tols = _tolerances(tol)
-    traced = _is_traced(scene, init, tol)
     t_start = time.perf_counter()
     control, lam, mu, result, energy, reactions, diag, H, C, HS = _compiled(problem, opts)(
-        z0, lam0, data0, data, tols, jnp.asarray(first_step, float),
+        z0, lam0, data0, data, tols, np.asarray(first_step, float),
         scene.strip.bending_stiffness, L, start)
     if not traced:
         jax.block_until_ready(energy)
