@@ -516,16 +516,14 @@ class DarbouxProblem:
 
     def _end_pieces(self, z, data, lam, mu):
         """The per-step pieces of ``end_derivatives`` (its docstring has the formulas): the end
-        conditions c, their derivative A (m, 6) in the end pose's body velocity, the step
-        transforms T (N, 4, 4), the end-frame velocities eta (N, 6, 2q) and per-step second
-        derivatives hj (N, 2q, 2q) in each step's controls ycols (N, 2q) ([kappa_n, d0] order),
+        conditions c, their derivative A (m, 6) in the end pose's body velocity, the end-frame
+        velocities eta (N, 6, 2q) and per-step second derivatives hj (N, 2q, 2q) in each step's
+        controls y_j ([kappa_n, d0] order: ``step_selection``),
         the 6 x 6 matrices Q (cross terms) and Sg (psi's curvature in the end pose), and the
         gradient of the end part in the end pose's body velocity, g_twist (6,) (with mu)."""
         k, a = self.expand(z)
-        n = self.n
         cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
         BL = jnp.asarray(self.step_local)  # (N, 3, q)
-        ycols = jnp.concatenate([cols, cols + n], axis=1)  # y_j in the full controls (2n)
         # Each step depends on y_j only through kappa_n and d0 at its three nodes, r_j = D_j y_j
         # (D_j = diag(BL_j, BL_j)): per-step derivatives in r (6 directions, not 2 (p + 1)).
         r = jnp.concatenate([jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols])], axis=1)
@@ -584,7 +582,7 @@ class DarbouxProblem:
         Wt = G.T @ W
         Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
         Sg = jnp.einsum("m,mpq->pq", lam, Hc) + Hl
-        out = dict(c=c, A=A, T=T, eta=eta, hj=hj, ycols=ycols, Q=Q, Sg=Sg)
+        out = dict(c=c, A=A, eta=eta, hj=hj, Q=Q, Sg=Sg)
         if mu is not None:
             # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
             # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
