@@ -468,8 +468,9 @@ class DarbouxProblem:
 
     @property
     def step_selection(self):
-        """One-hot (N, 2q, n_free): row a of step j selects its control y_j[a] ([kappa_n, d0]
-        order, ``_end_pieces``' ycols) among the free unknowns (zero for a clamped value)."""
+        """One-hot (N, 2q, n_free): row a of step j selects its control y_j[a] (the span's q
+        kappa_n values, then its q d0 values, as in ``_end_pieces``) among the free unknowns
+        (a zero row for a clamped value)."""
         n, N = self.n, self.step_cols.shape[0]
         ycols = np.concatenate([self.step_cols, self.step_cols + n], axis=1)
         S = np.zeros((N, ycols.shape[1], 2 * n))
