@@ -88,6 +88,12 @@ for _i in range(3):
     _SE3_GENERATORS[3 + _i, _i, 3] = 1.0
 
 
+def _moved(G, xi):
+    """G (I + hat(xi)): the pose G (4 x 4) moved by the body velocity xi (6,), to first order
+    (derivatives in xi at 0 are those of G exp(hat(xi)))."""
+    return G + G @ jnp.einsum("p,pab->ab", xi, jnp.asarray(_SE3_GENERATORS))
+
+
 def _se3_matrix(xi):
     """exp of twists (..., 6) as (..., 4, 4) matrices."""
     R, p = se3_exp(xi)
@@ -561,13 +567,10 @@ class DarbouxProblem:
                                jnp.einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
         gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
 
-        def moved(xi):  # the end pose moved by the body velocity xi (to first order)
-            return G + G @ jnp.einsum("p,pab->ab", xi, gens)
-
         xi0 = jnp.zeros(6, T.dtype)
 
         def slopes(xi):  # first derivatives in the end pose's body velocity (twice: value and aux)
-            j = jax.jacfwd(lambda xi: self._end_conditions(moved(xi), data))(xi)
+            j = jax.jacfwd(lambda xi: self._end_conditions(_moved(G, xi), data))(xi)
             return j, j
 
         # First and second derivatives of (c, load) in the body velocity, in one forward-over-forward pass.
@@ -609,10 +612,9 @@ class DarbouxProblem:
         R = small_matmul(F0.T, frame_matrix(ref.t1, ref.e1))
         p = small_matvec(F0.T, ref.p1 - ref.p0)
         G = jnp.concatenate([jnp.concatenate([R, p[:, None]], 1), jnp.eye(4, dtype=R.dtype)[3:]], 0)
-        gens = jnp.asarray(_SE3_GENERATORS)
 
         def conditions(d):
-            at = lambda xi: self._end_conditions(G + G @ jnp.einsum("p,pab->ab", xi, gens), d)[0]  # noqa: E731
+            at = lambda xi: self._end_conditions(_moved(G, xi), d)[0]  # noqa: E731
             xi0 = jnp.zeros(6, R.dtype)
             return at(xi0), jax.jacfwd(at)(xi0)
 
