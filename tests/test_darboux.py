@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ import jaxstrip as js
 from jaxstrip import _solve, examples
 from jaxstrip._darboux import make_darboux_problem
 from jaxstrip._solution import scene_data
-from jaxstrip._solver import SolverOptions
+from jaxstrip._solver import SolverOptions, grad_and_constraints, interpolate_data
 
 
 def _hat(w):
@@ -202,10 +203,6 @@ def test_predictor_gradients_without_integrating_equal_the_integrated_ones(examp
     (no integration); its difference quotient for a move of both clamps and a change of width
     equals that of the gradients through the integrator (``grad_and_constraints``) to the
     quotient's own accuracy."""
-    import jax
-
-    from jaxstrip._solver import grad_and_constraints, interpolate_data
-
     name, scene, sol = example_solution
     P = sol.meta.problem
     data = scene_data(scene)
@@ -233,8 +230,6 @@ def test_warm_start_across_reference_curvature_differentiates_through_the_integr
     changes the end transform along the homotopy, which ``pose_gradients`` does not see: solve
     then takes the integrating predictor (``curvature_path``) and reaches the equilibrium of the
     default start."""
-    import jax
-
     scene = examples.curved()
     st = scene.strip
     sol = js.solve(scene)
@@ -320,8 +315,6 @@ def test_3d_energy_converges_under_refinement():
 def test_darboux_derivatives_match_finite_differences():
     """Gradient, Hessian (of the Lagrangian, as the solver uses it) and constraint Jacobian of
     the Darboux functional against central differences at a generic 3D state."""
-    import jax
-
     scene = examples.curved()
     data = scene_data(scene)
     P = make_darboux_problem(js.Discretisation(12), js.Model())
@@ -355,10 +348,6 @@ def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
     prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the whole
     integrator to round-off, with the end Jacobian and conditions; on a curved band (kg0 != 0),
     with fixed clamp rulings, and under load control (the load potential's curvature)."""
-    import dataclasses
-
-    import jax
-
     scene = examples.curved()
     if loaded:
         scene = dataclasses.replace(scene, end_force=np.array([0.4, -0.3, 0.2]))
