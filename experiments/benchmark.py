@@ -4,12 +4,17 @@
 
 For each example: cold time (first solve, including compilation), warm time from the default
 initial guess (median of 5), incremental solve from the previous equilibrium after moving the end
-clamp by 1% of L along x (median of 5), Newton iterations and the Hessian condition number.
+clamp by 1% of L along x (median of 5), the same with ``stats`` read as well (the Newton solve's
+Solution evaluates its Hessian diagnostics, three dense eigenproblems, when they are first asked
+for), Newton iterations and the Hessian condition number.
+
+A second table: the incremental solve for 1% moves of the end clamp along each axis, both senses
+(median of 3): how far the iterations depend on the direction (the curved band is nearly rigid
+in its own plane, so an in-plane move of 1% of L is not a small change of its state).
 """
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 
@@ -29,7 +34,7 @@ def timed(f, repeat=5):
 
 
 def main():
-    rows = []
+    rows, directions = [], []
     for name, make in examples.EXAMPLES.items():
         scene = make()
         t = time.perf_counter()
@@ -43,15 +48,41 @@ def main():
         L = float(np.asarray(scene.strip.length))
         end = js.Clamp(np.asarray(scene.end.position) + np.array([0.01 * L, 0, 0]), scene.end.tangent, scene.end.width_direction)
         moved = js.Scene(scene.strip, scene.start, end)
-        js.solve(moved, init=sol)
+        js.solve(moved, init=sol).stats
         incr, sol2 = timed(lambda: js.solve(moved, init=sol))
+        with_stats, _ = timed(lambda: js.solve(moved, init=sol).stats)
         rows.append(f"| {name} | {cold:.1f} | {1e3 * warm:.0f} | {int(sol.stats['iterations'])} | "
-                    f"{1e3 * incr:.1f} | {int(sol2.stats['iterations'])} | {float(sol.stats['hessian_condition']):.1e} |")
+                    f"{1e3 * incr:.1f} | {1e3 * with_stats:.1f} | {int(sol2.stats['iterations'])} | "
+                    f"{float(sol.stats['hessian_condition']):.1e} |")
         print(rows[-1], flush=True)
-    header = ["| example | cold (s) | warm (ms) | iterations | incremental (ms) | iterations | Hessian condition |",
-              "|---|---|---|---|---|---|---|"]
+        directions.append(_directions(name, scene, sol, L))
+    header = ["| example | cold (s) | warm (ms) | iterations | incremental (ms) | with stats (ms) | iterations | "
+              "Hessian condition |", "|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + rows))
+    print("\nIncremental solve, 1% of L along each axis: ms (Newton iterations; relative energy change, or "
+          "'failed')\n")
+    print("| example | " + " | ".join(AXES) + " |\n|---|" + "---|" * len(AXES))
+    print("\n".join(directions))
     return 0
+
+
+AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+def _directions(name, scene, sol, L):
+    cells = []
+    for d in AXES.values():
+        end = js.Clamp(np.asarray(scene.end.position) + 0.01 * L * np.asarray(d, float), scene.end.tangent,
+                       scene.end.width_direction)
+        moved = js.Scene(scene.strip, scene.start, end)
+        js.solve(moved, init=sol, throw=False)
+        t, out = timed(lambda: js.solve(moved, init=sol, throw=False), repeat=3)
+        if out.converged:
+            change = float(out.energy) / float(sol.energy) - 1.0
+            cells.append(f"{1e3 * t:.1f} ({int(out.stats['iterations'])}; {change:+.3f})")
+        else:
+            cells.append(f"{1e3 * t:.0f} ({int(out.stats['iterations'])}; failed)")
+    return f"| {name} | " + " | ".join(cells) + " |"
 
 
 if __name__ == "__main__":

@@ -115,9 +115,30 @@ class Solution:
             return [MESSAGES[RESULTS(int(x))] for x in r.ravel()]
         return MESSAGES[RESULTS(int(r))]
 
+    # The Hessian diagnostics (three dense eigenproblems and an SVD of the stored Hessian and
+    # Jacobian): the Newton solve leaves them out of its compiled program, where they took about
+    # half of the end-of-solve time of an incremental solve, and ``stats`` evaluates them on first
+    # access (the same function of the same matrices: the same numbers).
+    HESSIAN_STATS = ("hessian_condition", "hessian_min_eigenvalue", "stability_eigenvalue", "reduced_condition",
+                     "clamp_jacobian_condition", "stable", "singular")
+
+    def _hessian_stats(self) -> dict:
+        if any(k not in self.diagnostics for k in self.HESSIAN_STATS) and self.hessian is not None:
+            cached = self.__dict__.get("_hessian_stats_cache")
+            if cached is None:
+                from ._solve import solution_hessian_stats
+
+                cached = solution_hessian_stats(self)
+                # (Kept unless traced: a Solution that outlives a trace must not hold its tracers.)
+                if not any(isinstance(v, jax.core.Tracer) for v in cached.values()):
+                    object.__setattr__(self, "_hessian_stats_cache", cached)
+            return cached
+        return {}
+
     @property
     def stats(self) -> dict:
         out = {k: v for k, v in self.diagnostics.items()}
+        out.update(self._hessian_stats())
         out.update(method=self.meta.method, constraints=self.meta.constraints,
                    formulation=self.meta.problem.formulation,
                    driver=list(self.meta.driver) if isinstance(self.meta.driver, tuple) else self.meta.driver,

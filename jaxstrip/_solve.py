@@ -137,7 +137,6 @@ def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
         clamp_closure=jnp.max(jnp.abs(c)),
         end_pose_error=_end_pose_error(problem, F[-1], x[-1], data),
         regularity_margin=1.0 - jnp.max(jnp.abs(regularity)),
-        **_hessian_diagnostics(H, C, problem.metric()),
     )
 
 
@@ -166,10 +165,38 @@ def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
     return dict(stretch=zero, speed_deviation=zero, developability=zero, geodesic_curvature=zero,
                 clamp_closure=jnp.max(jnp.abs(problem.constraints(z, data))),
                 end_pose_error=problem.end_pose_error(z, data),
-                regularity_margin=jnp.ones((), z.dtype), **_hessian_diagnostics(H, C, problem.metric()))
+                regularity_margin=jnp.ones((), z.dtype))
 
 
-def _diagnostics(problem, z, data, lam, mu, H, C):
+def hessian_stats(problem, H, C):
+    """``_hessian_diagnostics`` of a problem's Hessian and clamp Jacobian (with the metric of its
+    unknown fields where it has one): the keys ``Solution.HESSIAN_STATS``."""
+    sg = jax.lax.stop_gradient
+    return _hessian_diagnostics(sg(H), sg(C), problem.metric() if isinstance(problem, DarbouxProblem) else None)
+
+
+@functools.lru_cache(maxsize=None)
+def _hessian_stats_compiled(problem, batched):
+    f = functools.partial(hessian_stats, problem)
+    return _jit(jax.vmap(f) if batched else f)
+
+
+def solution_hessian_stats(sol: Solution) -> dict:
+    """The Hessian diagnostics of a Solution whose solve left them out (``Solution.stats``
+    evaluates them on first access): one compiled call on its stored Hessian and Jacobian, the
+    same numbers the solve would have returned; vmapped for a batched Solution."""
+    batched = jnp.ndim(sol.result) == 1
+    return _hessian_stats_compiled(sol.meta.problem, batched)(sol.hessian, sol.constraint_jacobian)
+
+
+def _diagnostics(problem, z, data, lam, mu, H, C, hessian=True):
+    """Residuals, closure and regularity of an end point, and with ``hessian`` its Hessian
+    diagnostics (``hessian_stats``: three dense eigenproblems and an SVD)."""
+    out = _field_diagnostics(problem, z, data, lam, mu, H, C)
+    return dict(out, **hessian_stats(problem, H, C)) if hessian else out
+
+
+def _field_diagnostics(problem, z, data, lam, mu, H, C):
     if isinstance(problem, PlanarProblem):
         return _planar_diagnostics(problem, z, data, H, C)
     if isinstance(problem, DarbouxProblem):
@@ -187,7 +214,6 @@ def _diagnostics(problem, z, data, lam, mu, H, C):
         geodesic_curvature=jnp.max(jnp.abs(pq["geo"] / s)),
         regularity_margin=1.0 - jnp.max(jnp.abs(pq["x"])),
         width_gauge=jnp.max(pq["gauge"]),
-        **_hessian_diagnostics(H, C),
     )
 
 
@@ -201,11 +227,14 @@ def closure_tolerance(ctol):
     return jnp.maximum(1e-6, 100.0 * jnp.asarray(ctol, float))
 
 
-def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol):
+def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol,
+            with_hessian=True):
     """Energy, reactions and diagnostics of a solver's end point (shared by every method).
-    ``closure_tol``: the largest end pose error (``_end_pose_error``) of an equilibrium."""
+    ``closure_tol``: the largest end pose error (``_end_pose_error``) of an equilibrium.
+    ``with_hessian=False`` leaves out the Hessian diagnostics (``Solution.stats`` then
+    evaluates them from the returned H and C when first asked: ``solution_hessian_stats``)."""
     sg = jax.lax.stop_gradient
-    diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C))
+    diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C), with_hessian)
     energy = problem.energy(z, data)
     # Total potential (the minimised functional): the energy, less the end force's work under
     # load control, F . (gamma(L) - start.position).
@@ -239,8 +268,11 @@ def _compiled(problem: Problem, opts: SolverOptions):
 
     def finish(found, z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
         z, lam, mu, result, H, C, steps, stages = found
+        # (Without the Hessian diagnostics: three dense eigenproblems and an SVD, about half of
+        # this program's run time in an incremental solve, which Solution.stats evaluates from
+        # the returned H and C only when they are asked for.  Nothing here depends on them.)
         out = _finish(problem, z, lam, mu, result, data, as_dense(H), C, steps, stages,
-                      bending_stiffness, length, closure_tolerance(tols.constraint))
+                      bending_stiffness, length, closure_tolerance(tols.constraint), with_hessian=False)
         # The structured Hessian too, for a later exact warm start (``_exact_start``).
         return (*out, jax.lax.stop_gradient(H) if opts.structured else None)
 
@@ -349,7 +381,7 @@ def _default_start(problem):
 PLANAR_FIRST_STEP = 0.125
 
 
-def _solve_planar(scene, problem, init, tol, data=None, L=None):
+def _solve_planar(scene, problem, init, tol, L=None):
     """The planar reduction's own small solver (``_planar.planar_equilibrium``, one compiled call
     with its set-up).  It returns only what it finds converged and stable, and None otherwise:
     the caller then runs the general driver, so the hard cases (folds, saddles, failures) behave
@@ -359,7 +391,7 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
     if init is None:
         out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, PLANAR_FIRST_STEP)
     else:
-        z0, lam0, data0 = _warm_start(problem, scene, init, data, L, False)  # (concrete scenes only)
+        _, z0, lam0, data0, _ = _warm_start_compiled(problem)(scene, _start_part(init), L, tol)  # (concrete only)
         out = _compiled_planar(problem, opts, False)(scene, tol, z0, lam0, data0, 1.0)
     control, lam, mu, result, energy, reactions, diag, H, C, accept = out
     if not bool(accept):
@@ -369,19 +401,23 @@ def _solve_planar(scene, problem, init, tol, data=None, L=None):
                     _Meta(problem, "newton", "augmented_lagrangian", driver="planar"), H, C)
 
 
-def _warm_start(problem, scene, init, data, L, traced):
-    """Start values (unknowns, multipliers, the clamp poses they are an equilibrium for) from
-    ``init``: one jitted call (``_warm_start_compiled``) outside JAX transformations, where a
-    dozen small dispatches would cost more than the incremental solve's Newton steps.
-    ``traced``: whether the scene or init is (data and L follow from the scene)."""
-    if traced:
-        return _warm_start_values(problem, scene, init, data, L)
-    return _warm_start_compiled(problem)(scene, init, data, L)
-
-
 @functools.lru_cache(maxsize=None)
 def _warm_start_compiled(problem):
-    return _jit(functools.partial(_warm_start_values, problem))
+    """A concrete warm start's set-up in one jitted call: the scene data, the start values from
+    init (``_warm_start_values``) and the tolerances (dispatched one by one they cost more than a
+    Newton step of the incremental solve)."""
+
+    def prepare(scene, init, L, tol):
+        data = scene_data(scene)
+        return (data, *_warm_start_values(problem, scene, init, data, L), default_tolerances(tol))
+
+    return _jit(prepare)
+
+
+def _start_part(init: Solution) -> Solution:
+    """init without what a warm start does not read (diagnostics, second-order data): fewer
+    arrays to pass to the compiled set-up."""
+    return dataclasses.replace(init, diagnostics={}, hessian=None, constraint_jacobian=None, span_hessian=None)
 
 
 def _warm_start_values(problem, scene, init, data, L):
@@ -563,7 +599,6 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         sol = _solve_planar(scene, problem, None, tol)
         if sol is not None:
             return sol
-    data = _scene_data(scene)
     loaded = scene.end_force is not None  # load control: static, like the model
     if loaded and method == "ipopt":
         raise InvalidSceneError("end_force (load control) is solved with method='newton' or 'lbfgs'; "
@@ -611,7 +646,7 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
                 "or differentiated; use method='newton' inside jax transformations")
         if penalty is not None and constraints != "penalty":
             raise InvalidSceneError("penalty= is the weight of constraints='penalty'; drop it or set constraints='penalty'")
-        out = _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, ipopt_options)
+        out = _solve_ipopt(scene, problem, _scene_data(scene), init, constraints, tol, penalty, L, ipopt_options)
         sol = Solution(scene, *out[:7], _Meta(problem, method, constraints), *out[7:])
         if throw and not sol.converged:
             raise SolveError(f"solve failed: {sol.reason} (IPOPT: {sol.stats['ipopt_message']})")
@@ -625,21 +660,27 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
                          curvature_path=_curvature_changes(scene, init))
     if (isinstance(problem, PlanarProblem) and not problem.loaded and method == "newton"
             and constraints == "augmented_lagrangian" and not stationary and concrete):
-        sol = _solve_planar(scene, problem, init, tol, data, L)
+        sol = _solve_planar(scene, problem, init, tol, L)
         if sol is not None:
             return sol
     start = None
     if init is None:
+        data = _scene_data(scene)
         z0, data0 = _default_start(problem)(data)
         lam0 = jnp.zeros(problem.n_constraints)
         first_step = opts.first_step
+        tols = _tolerances(tol)
     else:
-        z0, lam0, data0 = _warm_start(problem, scene, init, data, L, traced)
+        if traced:
+            data = scene_data(scene)
+            z0, lam0, data0 = _warm_start_values(problem, scene, init, data, L)
+            tols = default_tolerances(tol)
+        else:
+            data, z0, lam0, data0, tols = _warm_start_compiled(problem)(scene, _start_part(init), L, tol)
         first_step = 1.0
         start = _exact_start(problem, opts, init)
     if start is None:
         start = _inexact_start(problem, opts)
-    tols = _tolerances(tol)
     t_start = time.perf_counter()
     control, lam, mu, result, energy, reactions, diag, H, C, HS = _compiled(problem, opts)(
         z0, lam0, data0, data, tols, np.asarray(first_step, float),

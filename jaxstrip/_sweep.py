@@ -208,8 +208,10 @@ def _planar_sweep(members, batched, in_axes, disc, tol, sequential):
         for i, sol in zip(refused, again):
             drivers[i] = sol.meta.driver
         keys = diag.keys()
+        # (From stats: the general driver leaves the Hessian diagnostics to be evaluated on access.)
+        stats = [s.stats for s in again]
         rows = [(s.control, s.multipliers, s.penalty, s.result, s.energy, s.reactions,
-                 {k: s.diagnostics[k] for k in keys}, s.hessian, s.constraint_jacobian) for s in again]
+                 {k: st[k] for k in keys}, s.hessian, s.constraint_jacobian) for s, st in zip(again, stats)]
         stacked = _stack(rows)
         idx = jnp.asarray(refused)
         out[1:] = jax.tree_util.tree_map(lambda b, r: b.at[idx].set(r.astype(b.dtype)), out[1:], list(stacked))

@@ -420,3 +420,41 @@ def test_three_quarter_twist_from_the_default_start_is_the_path_equilibrium():
     _, xb, db = ref.sample(51)
     assert np.max(np.abs(xa - xb)) < 1e-6 * L and np.max(np.abs(da - db)) < 1e-6
     assert bool(sol.stats["stable"]) and bool(ref.stats["stable"])
+
+
+def test_hessian_diagnostics_on_access_equal_an_independent_dense_evaluation(example_solution):
+    """The Newton solve leaves the Hessian diagnostics out of its compiled program and
+    ``Solution.stats`` evaluates them on first access, from the returned Hessian and Jacobian.
+    Reference: NumPy / SciPy on the same matrices (Jacobi-scaled spectrum, null space of C by
+    SVD, the generalised eigenproblem against the fields' metric).  A second access reuses the
+    first; a batch of Solutions (``sweep``) evaluates them per member."""
+    import scipy.linalg
+
+    name, scene, sol = example_solution
+    assert not any(k in sol.diagnostics for k in js.Solution.HESSIAN_STATS)
+    stats = sol.stats
+    H, C = np.asarray(sol.hessian), np.asarray(sol.constraint_jacobian)
+    D = np.sqrt(np.abs(np.diag(H)))
+    eig = np.linalg.eigvalsh(H / np.outer(D, D))
+    cond = np.max(np.abs(eig)) / np.min(np.abs(eig))
+    _, sv, Vt = np.linalg.svd(C)
+    Z = Vt[C.shape[0]:].T
+    red = np.linalg.eigvalsh(Z.T @ H @ Z)
+    M = sol.meta.problem.metric()
+    lam = scipy.linalg.eigh(Z.T @ H @ Z, Z.T @ M @ Z, eigvals_only=True)[0]
+    assert abs(float(stats["hessian_condition"]) / cond - 1) < 1e-8
+    assert abs(float(stats["hessian_min_eigenvalue"]) - eig[0]) < 1e-9 * np.max(np.abs(eig))
+    assert abs(float(stats["reduced_condition"]) / (np.max(np.abs(red)) / np.min(np.abs(red))) - 1) < 1e-8
+    assert abs(float(stats["clamp_jacobian_condition"]) / (sv[0] / sv[-1]) - 1) < 1e-10
+    assert abs(float(stats["stability_eigenvalue"]) / lam - 1) < 1e-8
+    assert bool(stats["stable"]) == (lam > 0) and not bool(stats["singular"])
+    # (Evaluated once per Solution.)
+    assert sol.stats["hessian_condition"] is stats["hessian_condition"]
+    # A batch (as ``sweep`` and ``jax.vmap`` return them): per member, as for its own Solution.
+    L = float(scene.strip.length)
+    members = [js.solve(_with_end_moved(scene, np.array([0.0, 0.0, f * L])), init=sol) for f in (0.002, 0.004)]
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *members)
+    for k in ("hessian_condition", "stability_eigenvalue", "stable"):
+        assert np.shape(batch.stats[k]) == (2,)
+        for i, one in enumerate(members):
+            assert abs(float(batch.stats[k][i]) - float(one.stats[k])) <= 1e-10 * abs(float(one.stats[k]))
