@@ -34,7 +34,7 @@ def timed(f, repeat=5):
 
 
 def main():
-    rows, directions = [], []
+    rows, solved = [], []
     for name, make in examples.EXAMPLES.items():
         scene = make()
         t = time.perf_counter()
@@ -55,7 +55,9 @@ def main():
                     f"{1e3 * incr:.1f} | {1e3 * with_stats:.1f} | {int(sol2.stats['iterations'])} | "
                     f"{float(sol.stats['hessian_condition']):.1e} |")
         print(rows[-1], flush=True)
-        directions.append(_directions(name, scene, sol, L))
+        solved.append((name, scene, sol, L))
+    # (After every cold solve: the planar example's moves out of its plane compile the full model.)
+    directions = [_directions(*args) for args in solved]
     header = ["| example | cold (s) | warm (ms) | iterations | incremental (ms) | with stats (ms) | iterations | "
               "Hessian condition |", "|---|---|---|---|---|---|---|---|"]
     print("\n".join(header + rows))

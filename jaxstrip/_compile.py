@@ -90,9 +90,12 @@ class _Chained:
     ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
     """
 
-    def __init__(self, first, second):
+    def __init__(self, first, second, meanwhile=None):
         self._first = _Jitted(first)
         self._second = _Jitted(second)
+        # Called on this thread after the second program's compile, while the first is still
+        # compiling on the worker (for example to compile a program a caller will need next).
+        self._meanwhile = meanwhile
         self._programs = {}
         functools.update_wrapper(self, first)
 
@@ -114,6 +117,8 @@ class _Chained:
             # are the first's outputs, as abstract values) and then compiles it.
             pending = worker.submit(lowered.compile)
             second = self._second.lower(lowered.out_info, *args).compile()
+            if self._meanwhile is not None:
+                self._meanwhile()
             return pending.result(), second
 
     def lower(self, *args):
@@ -124,6 +129,7 @@ class _Chained:
         return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
 
 
-def jit_chain(first, second):
-    """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``)."""
-    return _Chained(first, second)
+def jit_chain(first, second, meanwhile=None):
+    """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``);
+    ``meanwhile()`` runs while the first still compiles."""
+    return _Chained(first, second, meanwhile)

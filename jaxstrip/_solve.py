@@ -276,7 +276,15 @@ def _compiled(problem: Problem, opts: SolverOptions):
         # The structured Hessian too, for a later exact warm start (``_exact_start``).
         return (*out, jax.lax.stop_gradient(H) if opts.structured else None)
 
-    return _jit_chain(loop, finish)
+    def hessian_stats_program():
+        # The program Solution.stats runs on the returned H and C, compiled while the loop still
+        # compiles (on the worker thread), so that the first stats after a cold solve cost no
+        # compile of their own.  (jax.jit's call finds the executable compiled here.)
+        H = jax.ShapeDtypeStruct((problem.n_free, problem.n_free), jnp.float64)
+        C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
+        _hessian_stats_compiled(problem, False).lower(H, C).compile()
+
+    return _jit_chain(loop, finish, hessian_stats_program)
 
 
 @functools.lru_cache(maxsize=None)
