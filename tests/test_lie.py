@@ -148,7 +148,8 @@ def test_compiler_options_apply_on_cpu_and_fall_back_where_refused(monkeypatch):
 def test_chained_programs_equal_their_composition_and_compile_once_per_signature():
     """``jit_chain(first, second)`` is ``second(first(*args), *args)``: at top level two compiled
     executables per input signature (a new shape or dtype compiles anew, the same one reuses
-    them), inside jit, vmap and grad the plain composition traced into the outer program."""
+    them; ``meanwhile`` runs once per compile), inside jit, vmap and grad the plain composition
+    traced into the outer program."""
     def first(x, y):
         return jnp.sin(x) * y, jnp.sum(x)
 
@@ -156,7 +157,8 @@ def test_chained_programs_equal_their_composition_and_compile_once_per_signature
         u, s = out
         return u + s * y, jnp.cos(s)
 
-    chain = _compile.jit_chain(first, second)
+    calls = []
+    chain = _compile.jit_chain(first, second, meanwhile=lambda: calls.append(1))
     x, y = jnp.linspace(0.0, 1.0, 5), jnp.arange(5.0)
 
     def reference(x, y):
@@ -169,6 +171,7 @@ def test_chained_programs_equal_their_composition_and_compile_once_per_signature
     assert chain._cache_size() == 1
     chain(x[:3], y[:3])  # (another shape: another pair of programs)
     assert chain._cache_size() == 2
+    assert len(calls) == 2  # (``meanwhile`` once per compile)
     jitted = jax.jit(lambda x, y: chain(x, y)[0])(x, y)
     np.testing.assert_allclose(jitted, reference(x, y)[0], rtol=1e-15)
     batched = jax.vmap(lambda x: chain(x, y)[1])(jnp.stack([x, 2 * x]))
