@@ -77,10 +77,14 @@ class Solution:
         reactions are its exact derivatives.
       result: a ``RESULTS`` code; ``reason`` gives the message.
       reactions: ``.start`` and ``.end``, each a Reaction (force, moment).
-      stats: dict of diagnostics (see ``docs/solution.md``): iterations, continuation stages,
-        constraint violations (dimensionless), regularity margin, Hessian condition number,
-        smallest Hessian eigenvalue, stability (``stability_eigenvalue``, ``stable``,
-        ``singular``), wall time.
+      stats: dict of diagnostics: iterations, continuation stages, constraint violations
+        (dimensionless), regularity margin, Hessian condition number, smallest Hessian
+        eigenvalue, stability (``stability_eigenvalue``, ``stable``, ``singular``), wall time
+        (``solve_time_s``), the model and discretisation.  The Hessian diagnostics
+        (``HESSIAN_STATS``) of newton and lbfgs solves by the general driver are evaluated from
+        ``hessian`` and ``constraint_jacobian`` when ``stats`` is first read (three dense
+        eigenproblems, about 0.5 ms at the default discretisation, not in ``solve_time_s``);
+        inside a JAX transformation, where it is read.
       hessian, constraint_jacobian: the Hessian of the augmented Lagrangian in the free unknowns
         and the clamp-constraint Jacobian at the solution (not differentiated).
     """
@@ -116,9 +120,9 @@ class Solution:
         return MESSAGES[RESULTS(int(r))]
 
     # The Hessian diagnostics (three dense eigenproblems and an SVD of the stored Hessian and
-    # Jacobian): the Newton solve leaves them out of its compiled program, where they took about
-    # half of the end-of-solve time of an incremental solve, and ``stats`` evaluates them on first
-    # access (the same function of the same matrices: the same numbers).
+    # Jacobian): the general driver (newton, lbfgs) leaves them out of its compiled program,
+    # where they took about half of the end-of-solve time of an incremental solve, and ``stats``
+    # evaluates them on first access (the same function of the same matrices: the same numbers).
     HESSIAN_STATS = ("hessian_condition", "hessian_min_eigenvalue", "stability_eigenvalue", "reduced_condition",
                      "clamp_jacobian_condition", "stable", "singular")
 

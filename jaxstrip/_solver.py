@@ -398,14 +398,14 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
     # rejects good steps when the constraints are strongly nonlinear (the Maratos effect).
     mu_merit = mu * problem.merit_scale
 
-    def evaluate(z, lam):
+    def evaluate(z, lam, mu_e=mu_merit):
         """Phi (inf where not finite) and c at a trial point: the one place where the iteration
         evaluates the functional (one integration for the Darboux formulation; every trial point
         of the line search goes through it, so that it is compiled once)."""
         if hasattr(problem, "objective_and_constraints"):
-            v, c = problem.objective_and_constraints(z, data, lam, mu_merit)
+            v, c = problem.objective_and_constraints(z, data, lam, mu_e)
         else:
-            v, c = problem.objective(z, data, lam, mu_merit), problem.constraints(z, data)
+            v, c = problem.objective(z, data, lam, mu_e), problem.constraints(z, data)
         return jnp.where(jnp.isfinite(v), v, jnp.inf), c
 
     grad = jax.grad(problem.objective)
@@ -472,11 +472,27 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             # Gradient of the merit function at the new multipliers (grad Phi is affine in lam, mu).
             g_new = g + CM.T @ (lam_new - lam + (mu_merit - mu) * c)
             slope = jnp.dot(g_new, dz)
+            # The merit penalty of this step.  With C dz = -c the slope falls with the merit
+            # penalty, d slope / d mu_e = -c^T M c, and where the Lagrangian curves down across
+            # the constraints (its Hessian need not be positive off their tangent space) the
+            # KKT step may ascend the soft merit function at mu_merit; a larger penalty for this
+            # step makes it a descent direction (the usual SQP choice of the merit penalty,
+            # Nocedal & Wright, eq. 18.36), up to the Hessian's mu.  (The primal step below
+            # instead keeps the multipliers' error: seen to stall with the gradient at 4e-4
+            # next to the curved band's equilibrium after a move of 1e-5 L along its end tangent.)
+            cMc = jnp.dot(m * c, c)
+            mu_lift = mu_merit + 2.0 * jnp.maximum(slope, 0.0) / jnp.maximum(cMc, 1e-300)
+            lift = (slope >= 0) & (cMc > 0) & (mu_lift <= mu) & ~wild & ~at_saddle
+            mu_step = jnp.where(lift, mu_lift, mu_merit)
+            g_new = g_new + (mu_step - mu_merit) * (CM.T @ c)
+            slope = jnp.dot(g_new, dz)
             # Not a descent direction for the merit function: fall back to the primal Newton step.
             dz = fallback(~((slope < 0) | at_saddle), dz, g_new)
             slope = jnp.where(at_saddle, 0.0, jnp.dot(g_new, dz))
-            # Phi at the new multipliers, without another evaluation (Phi is affine in lam).
-            f1 = jnp.where(jnp.isfinite(f0), f0 + jnp.dot(lam_new - lam, c), jnp.inf)
+            # Phi at the new multipliers and the step's penalty, without another evaluation (Phi
+            # is affine in lam and mu).
+            f1 = jnp.where(jnp.isfinite(f0), f0 + jnp.dot(m * (lam_new - lam), c) + 0.5 * (mu_step - mu_merit) * cMc,
+                           jnp.inf)
             # When the predicted decrease is below the round-off of Phi, the merit function cannot
             # judge the step; near a solution the full Newton step is then the right one.
             roundoff = (slope <= 0) & (-slope <= 1e-13 * jnp.maximum(1.0, jnp.abs(f1)))
@@ -494,7 +510,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
             def search_body(t):
                 x = jnp.where(t.mode == 0, v, jnp.where(t.mode == 1, -v, jnp.where(
                     t.mode == 2, t.dz, jnp.where(t.mode == 3, t.dz + t.soc, t.a * t.dz))))
-                f, c_x = evaluate(z + x, lam_new)
+                f, c_x = evaluate(z + x, lam_new, mu_step)
                 full_ok = accept(1.0, f)
                 # (The correction's solve only where the full step is rejected.)
                 soc = jax.lax.cond((t.mode == 2) & ~full_ok,

@@ -458,3 +458,27 @@ def test_hessian_diagnostics_on_access_equal_an_independent_dense_evaluation(exa
         assert np.shape(batch.stats[k]) == (2,)
         for i, one in enumerate(members):
             assert abs(float(batch.stats[k][i]) - float(one.stats[k])) <= 1e-10 * abs(float(one.stats[k]))
+
+
+def test_warm_start_after_a_small_move_along_the_end_tangent_of_the_curved_band():
+    """A move of 1e-5 L along y (the curved band's end tangent is mostly +y) is a small change
+    of the equilibrium, and the warm start must take it in a Newton step or two.  It stalled
+    before the KKT iteration chose its merit penalty per step (the KKT step ascended the soft
+    merit function, and the primal fallback kept the gradient at 4e-4 for 60 steps in every
+    continuation stage: continuation failed).  References: the default start's solve of the
+    moved scene (another path), and the end reaction, whose y component is the derivative of the
+    equilibrium energy in the end clamp's y position (central difference of the two moves)."""
+    scene = examples.curved()
+    sol = js.solve(scene)
+    L = float(scene.strip.length)
+    delta = 1e-5 * L
+    moved = {}
+    for sign in (1.0, -1.0):
+        target = _with_end_moved(scene, np.array([0.0, sign * delta, 0.0]))
+        warm = js.solve(target, init=sol)
+        assert int(warm.stats["iterations"]) <= 2 and int(warm.stats["continuation_stages"]) == 1
+        cold = js.solve(target)
+        assert abs(float(warm.energy) / float(cold.energy) - 1.0) < 1e-10
+        moved[sign] = float(warm.energy)
+    force_y = (moved[1.0] - moved[-1.0]) / (2 * delta)
+    assert abs(force_y / float(sol.reactions.end.force[1]) - 1.0) < 1e-5
