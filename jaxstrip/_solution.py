@@ -83,8 +83,8 @@ class Solution:
         (``solve_time_s``), the model and discretisation.  The Hessian diagnostics
         (``HESSIAN_STATS``) of newton and lbfgs solves by the general driver are evaluated from
         ``hessian`` and ``constraint_jacobian`` when ``stats`` is first read (three dense
-        eigenproblems, about 0.5 ms at the default discretisation, not in ``solve_time_s``);
-        inside a JAX transformation, where it is read.
+        eigenproblems, about 0.5 ms at the default discretisation, not in ``solve_time_s``;
+        inside a JAX transformation where ``stats`` is read, and ``reason`` is then None).
       hessian, constraint_jacobian: the Hessian of the augmented Lagrangian in the free unknowns
         and the clamp-constraint Jacobian at the solution (not differentiated).
     """
@@ -150,7 +150,9 @@ class Solution:
                    clamp_ruling=self.meta.problem.model.clamp_ruling,
                    load_control=bool(getattr(self.meta.problem, "loaded", False)),
                    n_control=self.meta.problem.disc.n_control, degree=self.meta.problem.disc.degree,
-                   n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged, reason=self.reason)
+                   n_gauss=self.meta.problem.disc.n_gauss, converged=self.converged,
+                   # (No message inside a JAX transformation: the result code is traced there.)
+                   reason=None if isinstance(self.result, jax.core.Tracer) else self.reason)
         if "ipopt_status" in out and np.ndim(out["ipopt_status"]) == 0:
             from ._ipopt import IPOPT_STATUS
 

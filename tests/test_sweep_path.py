@@ -8,6 +8,8 @@ import subprocess
 import sys
 import textwrap
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -40,6 +42,11 @@ def test_sweep_equals_a_loop_of_solves_and_does_not_recompile():
         F = np.asarray(one.reactions.end.force)
         np.testing.assert_allclose(np.asarray(m.reactions.end.force), F, rtol=0, atol=1e-9 * np.abs(F).max())
         np.testing.assert_allclose(np.asarray(m.sample(11)[1]), np.asarray(one.sample(11)[1]), rtol=0, atol=1e-12)
+        # (The Hessian diagnostics, evaluated on access: of the batch, vmapped, and of the member.)
+        for k in ("hessian_condition", "stability_eigenvalue"):
+            np.testing.assert_allclose(float(sol.stats[k][i]), float(one.stats[k]), rtol=1e-6)
+            np.testing.assert_allclose(float(m.stats[k]), float(one.stats[k]), rtol=1e-6)
+        assert bool(sol.stats["stable"][i]) == bool(one.stats["stable"])
     before = _compilations()
     again = js.sweep(scene, width=widths + 0.01)
     assert np.all(np.asarray(again.converged))
@@ -251,3 +258,23 @@ def test_path_follows_poses_with_warm_starts(planar_solution):
     last = js.solve(js.Scene(scene.strip, scene.start, poses[-1]))
     np.testing.assert_allclose(p.energy[-1], float(last.energy), rtol=1e-10)
     np.testing.assert_allclose(np.asarray(poses[-1].position), np.asarray(scene.end.moved([-0.1, 0.0, 0.05]).position))
+
+
+def test_stats_inside_jit_equal_the_concrete_ones():
+    """``Solution.stats`` inside a jitted function (the general driver's Hessian diagnostics are
+    evaluated where read, here on tracers; no message for the traced result code) equals the
+    concrete solve's.  The planar reduction on the general driver: a small program."""
+    scene = examples.planar()
+    model = js.Model(formulation="planar")
+
+    def stats_at(width):
+        sol = js.solve(_with_width(scene, width), model=model, throw=False)
+        st = sol.stats
+        return st["hessian_condition"], st["stability_eigenvalue"], st["converged"], jnp.asarray(st["reason"] is None)
+
+    w = float(scene.strip.width)
+    cond, lam, converged, no_reason = jax.jit(stats_at)(jnp.asarray(w))
+    ref = js.solve(scene, model=model).stats
+    assert bool(converged) and bool(no_reason)
+    np.testing.assert_allclose(float(cond), float(ref["hessian_condition"]), rtol=1e-6)
+    np.testing.assert_allclose(float(lam), float(ref["stability_eigenvalue"]), rtol=1e-6)
