@@ -83,8 +83,9 @@ class Solution:
         (``solve_time_s``), the model and discretisation.  The Hessian diagnostics
         (``HESSIAN_STATS``) of newton and lbfgs solves by the general driver are evaluated from
         ``hessian`` and ``constraint_jacobian`` when ``stats`` is first read (three dense
-        eigenproblems, about 0.5 ms at the default discretisation, not in ``solve_time_s``;
-        inside a JAX transformation where ``stats`` is read, and ``reason`` is then None).
+        eigenproblems in one compiled call, about 1 ms at the default discretisation, not in
+        ``solve_time_s``; inside a JAX transformation where ``stats`` is read, and ``reason``
+        is then None).
       hessian, constraint_jacobian: the Hessian of the augmented Lagrangian in the free unknowns
         and the clamp-constraint Jacobian at the solution (not differentiated).
     """
