@@ -6,7 +6,6 @@ integrals), the stability verdicts, and P_cr from the Hessians of two straight s
 tests/test_buckling.py for the derivations).  Run: ``PYTHONPATH=. python experiments/buckling.py``.
 """
 
-import math
 import sys
 
 import numpy as np

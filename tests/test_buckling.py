@@ -32,7 +32,6 @@ from scipy.special import ellipe, ellipk
 import jaxstrip as js
 from jaxstrip import examples
 
-from conftest import bending_stiffness
 
 STRIP = examples.planar().strip  # L = 1, b = 0.1
 L = float(STRIP.length)

@@ -4,7 +4,6 @@ central differences of converged solves, which know nothing of the implicit rule
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp

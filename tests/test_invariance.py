@@ -1,6 +1,5 @@
 """Rigid motions of both clamps move the equilibrium rigidly; a planar scene stays planar."""
 
-import math
 
 import numpy as np
 import pytest

@@ -4,7 +4,6 @@ separate Wunderlich and Sadowsky solves)."""
 
 import math
 
-import numpy as np
 import pytest
 
 import jaxstrip as js

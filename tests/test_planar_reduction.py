@@ -50,7 +50,6 @@ def test_reduction_is_chosen_only_where_valid(planar_solution):
     assert abs(float(warm.energy) / float(cold.energy) - 1.0) < 1e-10
     # A curved band (reference curvature) is never planar, even with all clamps in one plane.
     from jaxstrip._planar import is_planar
-    from jaxstrip._solution import scene_data
 
     band = examples.planar()
     band = js.Scene(js.Strip(1.0, 0.1, 1e-4, 4e9, 0.38, reference_curvature=0.1), band.start, band.end)

@@ -1,7 +1,6 @@
 """Bad input gets a clear one-line error; a failed solve says so and never poses as an
 equilibrium."""
 
-import math
 
 import numpy as np
 import pytest
