@@ -482,3 +482,26 @@ def test_warm_start_after_a_small_move_along_the_end_tangent_of_the_curved_band(
         moved[sign] = float(warm.energy)
     force_y = (moved[1.0] - moved[-1.0]) / (2 * delta)
     assert abs(force_y / float(sol.reactions.end.force[1]) - 1.0) < 1e-5
+
+
+@pytest.mark.parametrize("shortening", [0.5, 0.7])
+def test_full_model_follows_pure_end_shortening_to_the_elastica(shortening):
+    """Pure end shortening by half the length and more, solved by the full model (not the planar
+    reduction that js.solve picks for planar scenes): the first clamped buckling mode of the
+    elastica (SciPy shooting, ``jaxstrip.reference``), planar.  Before the KKT iteration chose its
+    merit penalty per step these solves failed (continuation failed: the stall of
+    ``test_warm_start_after_a_small_move_along_the_end_tangent_of_the_curved_band``)."""
+    from jaxstrip.reference import clamped_elastica
+
+    strip = examples.planar().strip
+    B = float(strip.bending_stiffness)
+    scene = js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
+                     js.Clamp([1.0 - shortening, 0, 0], [1, 0, 0], [0, 1, 0]))
+    sol = js.solve(scene, model=js.Model())
+    assert sol.stats["formulation"] == "darboux" and bool(sol.stats["stable"])
+    ref = clamped_elastica(1.0 - shortening, 0.0, 0.0, guess=(-0.5, -4 * math.pi**2, 0.0), steps=20)
+    assert abs(float(sol.energy) / B / ref.energy - 1.0) < 1e-8
+    F = np.asarray(sol.reactions.end.force)[[0, 2]] / B
+    assert np.max(np.abs(F - ref.force)) < 1e-6 * np.linalg.norm(ref.force)
+    _, x, _ = sol.sample(101)
+    assert np.max(np.abs(np.asarray(x)[:, 1])) < 1e-9 and np.max(np.abs(np.asarray(x)[:, 2])) > 0.2
