@@ -227,6 +227,11 @@ def closure_tolerance(ctol):
     return jnp.maximum(1e-6, 100.0 * jnp.asarray(ctol, float))
 
 
+# The regularity margin (1 - max |w (d0' - kg (1 + d0^2))|) below which a failed continuation is
+# reported as stopped at the edge of regression (RESULTS.edge_of_regression).
+EDGE_MARGIN = 0.05
+
+
 def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol,
             with_hessian=True):
     """Energy, reactions and diagnostics of a solver's end point (shared by every method).
@@ -244,6 +249,10 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
     if "end_pose_error" in diag:
         result = jnp.where((result == 0) & ~(diag["end_pose_error"] <= closure_tol), int(RESULTS.end_pose_missed), result)
+    # A continuation that gave up next to the edge of regression (the last state it reached, which
+    # the diagnostics describe): the reason says so instead of suggesting a fold.
+    result = jnp.where((result == int(RESULTS.continuation_failed)) & (diag["regularity_margin"] < EDGE_MARGIN),
+                       int(RESULTS.edge_of_regression), result)
     (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
     scale_e = bending_stiffness / length
     reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),

@@ -43,6 +43,7 @@ class RESULTS(enum.IntEnum):
     continuation_failed = 6
     ipopt_failed = 7
     end_pose_missed = 8
+    edge_of_regression = 9
 
 
 MESSAGES = {
@@ -80,6 +81,12 @@ MESSAGES = {
     RESULTS.ipopt_failed: (
         "IPOPT stopped without reaching the tolerance (stats['ipopt_message'] says why); loosen "
         "the tolerance, lower the penalty weight, or cross-check with method='newton'"
+    ),
+    RESULTS.edge_of_regression: (
+        "the continuation stopped next to the strip's edge of regression (the last state it "
+        "reached is within 5% of the regularity limit, |w (d0' - kg (1 + d0^2))| > 0.95): these "
+        "clamp poses drive this strip to or beyond its regularity limit; use a narrower strip or "
+        "other clamp poses"
     ),
 }
 

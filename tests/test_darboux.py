@@ -505,3 +505,22 @@ def test_full_model_follows_pure_end_shortening_to_the_elastica(shortening):
     assert np.max(np.abs(F - ref.force)) < 1e-6 * np.linalg.norm(ref.force)
     _, x, _ = sol.sample(101)
     assert np.max(np.abs(np.asarray(x)[:, 1])) < 1e-9 and np.max(np.abs(np.asarray(x)[:, 2])) > 0.2
+
+
+def test_a_continuation_stopped_at_the_edge_of_regression_says_so():
+    """The curved band's end clamp moved by 1% of L along -y: on the way the band's regularity
+    variable approaches 1 (its edge of regression), the Newton corrector slows down and the
+    continuation gives up.  The result says where it stopped (RESULTS.edge_of_regression, not a
+    fold), from the warm start and from the default start, and nothing is presented as an
+    equilibrium."""
+    scene = examples.curved()
+    L = float(scene.strip.length)
+    moved = _with_end_moved(scene, np.array([0.0, -0.01 * L, 0.0]))
+    for sol in (js.solve(moved, init=js.solve(scene), throw=False), js.solve(moved, throw=False)):
+        assert not sol.converged and int(sol.result) == int(js.RESULTS.edge_of_regression)
+        assert "edge of regression" in sol.reason
+        assert float(sol.stats["regularity_margin"]) < _solve.EDGE_MARGIN
+        with pytest.raises(js.SolveError, match="edge of regression"):
+            sol.sample(11)
+    with pytest.raises(js.SolveError, match="edge of regression"):
+        js.solve(moved)
