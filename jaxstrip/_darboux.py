@@ -275,6 +275,13 @@ class DarbouxProblem:
         F0 = frame_matrix(data.t0, data.e0)
         return small_matmul(F0, R), data.p0 + small_matvec(F0, p)
 
+    @staticmethod
+    def _clamp_transform(data):
+        """The end clamp's pose (R, p) in the start clamp's axes (``_placed``'s inverse): the end
+        transform an equilibrium meets."""
+        F0 = frame_matrix(data.t0, data.e0)
+        return small_matmul(F0.T, frame_matrix(data.t1, data.e1)), small_matvec(F0.T, data.p1 - data.p0)
+
     def end_pose(self, control, data):
         """Frame and position at s = 1."""
         return self._placed(*self.end_transform(control, data), data)
@@ -607,10 +614,7 @@ class DarbouxProblem:
         taken as the reference scene's end clamp pose, which the converged stage meets to its
         constraint tolerance (an error of that order in the predictor).  Clamped ends only (under
         load control A has five rows)."""
-        ref = jax.tree.map(lambda x: x[-1], scenes)
-        F0 = frame_matrix(ref.t0, ref.e0)
-        R = small_matmul(F0.T, frame_matrix(ref.t1, ref.e1))
-        p = small_matvec(F0.T, ref.p1 - ref.p0)
+        R, p = self._clamp_transform(jax.tree.map(lambda x: x[-1], scenes))
         G = jnp.concatenate([jnp.concatenate([R, p[:, None]], 1), jnp.eye(4, dtype=R.dtype)[3:]], 0)
 
         def conditions(d):
@@ -749,10 +753,7 @@ class DarbouxProblem:
         SE(3) exponential.  Planar scenes give eta = 0 by symmetry and an arc bending towards the
         requested tilt.
         """
-        F0 = frame_matrix(data.t0, data.e0)
-        F1 = frame_matrix(data.t1, data.e1)
-        Rt = F0.T @ F1
-        pt = F0.T @ (data.p1 - data.p0)
+        Rt, pt = self._clamp_transform(data)
         cs = np.linspace(-4.0 * np.pi, 4.0 * np.pi, 161)
         cs = cs[np.abs(cs) >= MIN_PREBEND]
         etas = np.linspace(-0.9, 0.9, 37)

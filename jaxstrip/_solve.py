@@ -113,7 +113,7 @@ def _hessian_diagnostics(H, C, M=None):
                 clamp_jacobian_condition=c_cond, stable=(lam > 0) & ~singular, singular=singular)
 
 
-def _darboux_diagnostics(problem: DarbouxProblem, z, data, lam, mu, H, C):
+def _darboux_diagnostics(problem: DarbouxProblem, z, data):
     """Pointwise isometry residuals of the returned surface, measured on 16 points per span by
     differentiating the sampled pose in s (they vanish by construction up to the integration
     error), the second clamp's closure error, and the regularity margin."""
@@ -155,7 +155,7 @@ def _end_pose_error(problem, F_end, x_end, data):
     return jnp.maximum(jnp.linalg.norm(d), angle)
 
 
-def _planar_diagnostics(problem: PlanarProblem, z, data, H, C):
+def _planar_diagnostics(problem: PlanarProblem, z, data):
     """The planar reduction's state is isometric and developable by construction: d0 = 0 (a
     cylinder with rulings along the width direction), kappa_g = 0 and t = (cos theta, sin theta)
     of unit length, so the pointwise residuals vanish identically and only the end conditions and
@@ -189,18 +189,12 @@ def solution_hessian_stats(sol: Solution) -> dict:
     return _hessian_stats_compiled(sol.meta.problem, batched)(sol.hessian, sol.constraint_jacobian)
 
 
-def _diagnostics(problem, z, data, lam, mu, H, C, hessian=True):
-    """Residuals, closure and regularity of an end point, and with ``hessian`` its Hessian
-    diagnostics (``hessian_stats``: three dense eigenproblems and an SVD)."""
-    out = _field_diagnostics(problem, z, data, lam, mu, H, C)
-    return dict(out, **hessian_stats(problem, H, C)) if hessian else out
-
-
-def _field_diagnostics(problem, z, data, lam, mu, H, C):
+def _diagnostics(problem, z, data):
+    """Residuals, closure and regularity of an end point (the Hessian's: ``hessian_stats``)."""
     if isinstance(problem, PlanarProblem):
-        return _planar_diagnostics(problem, z, data, H, C)
+        return _planar_diagnostics(problem, z, data)
     if isinstance(problem, DarbouxProblem):
-        return _darboux_diagnostics(problem, z, data, lam, mu, H, C)
+        return _darboux_diagnostics(problem, z, data)
     b = problem.basis
     fine = make_basis(b.n, b.degree, 16)
     G, E, d0 = problem.expand(z, data)
@@ -239,7 +233,9 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     ``with_hessian=False`` leaves out the Hessian diagnostics (``Solution.stats`` then
     evaluates them from the returned H and C when first asked: ``solution_hessian_stats``)."""
     sg = jax.lax.stop_gradient
-    diag = _diagnostics(problem, sg(z), sg(data), sg(lam), sg(mu), sg(H), sg(C), with_hessian)
+    diag = _diagnostics(problem, sg(z), sg(data))
+    if with_hessian:
+        diag.update(hessian_stats(problem, H, C))
     energy = problem.energy(z, data)
     # Total potential (the minimised functional): the energy, less the end force's work under
     # load control, F . (gamma(L) - start.position).
@@ -418,17 +414,18 @@ def _solve_planar(scene, problem, init, tol, L=None):
                     _Meta(problem, "newton", "augmented_lagrangian", driver="planar"), H, C)
 
 
+def _warm_start_setup(problem, scene, init, L, tol):
+    """A warm start's set-up: the scene data, the start values from init (``_warm_start_values``)
+    and the tolerances."""
+    data = scene_data(scene)
+    return (data, *_warm_start_values(problem, scene, init, data, L), default_tolerances(tol))
+
+
 @functools.lru_cache(maxsize=None)
 def _warm_start_compiled(problem):
-    """A concrete warm start's set-up in one jitted call: the scene data, the start values from
-    init (``_warm_start_values``) and the tolerances (dispatched one by one they cost more than a
-    Newton step of the incremental solve)."""
-
-    def prepare(scene, init, L, tol):
-        data = scene_data(scene)
-        return (data, *_warm_start_values(problem, scene, init, data, L), default_tolerances(tol))
-
-    return _jit(prepare)
+    """``_warm_start_setup`` in one jitted call, for concrete scenes (dispatched one by one its
+    pieces cost more than a Newton step of the incremental solve)."""
+    return _jit(functools.partial(_warm_start_setup, problem))
 
 
 def _start_part(init: Solution) -> Solution:
@@ -688,12 +685,8 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         first_step = opts.first_step
         tols = _tolerances(tol)
     else:
-        if traced:
-            data = scene_data(scene)
-            z0, lam0, data0 = _warm_start_values(problem, scene, init, data, L)
-            tols = default_tolerances(tol)
-        else:
-            data, z0, lam0, data0, tols = _warm_start_compiled(problem)(scene, _start_part(init), L, tol)
+        setup = functools.partial(_warm_start_setup, problem) if traced else _warm_start_compiled(problem)
+        data, z0, lam0, data0, tols = setup(scene, init if traced else _start_part(init), L, tol)
         first_step = 1.0
         start = _exact_start(problem, opts, init)
     if start is None:
