@@ -91,7 +91,13 @@ ROWS = [
 ]
 
 
-@pytest.mark.parametrize("what,build,expected", ROWS, ids=[r[0] for r in ROWS])
+# The half-turn rows run the whole default fallback (the developable model refused, the ribbon model,
+# a refinement): several compilations of their own, in the slow set.
+SLOW_ROWS = ("half-turn twist between the clamps", "half-turn twist, clamps close")
+
+
+@pytest.mark.parametrize("what,build,expected", [
+    pytest.param(*r, id=r[0], marks=[pytest.mark.slow] if r[0] in SLOW_ROWS else []) for r in ROWS])
 def test_bad_input_table(what, build, expected):
     kind, detail = expected
     if kind == "error":

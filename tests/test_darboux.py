@@ -84,7 +84,7 @@ def _helix_scene(kn, eta, kg=0.0):
 @pytest.mark.parametrize("kn, eta, kg, width_term", [
     (2.0, 0.5, 0.0, "wunderlich"),   # a helix on its rectifying developable
     (4.0, -0.8, 0.0, "wunderlich"),  # close to a full turn
-    (1.0, 0.3, 1.5, "sadowsky"),     # a curved band: a conical helix
+    pytest.param(1.0, 0.3, 1.5, "sadowsky", marks=pytest.mark.slow),  # a curved band: a conical helix
 ])
 def test_uniform_states_are_exact_3d_equilibria(kn, eta, kg, width_term):
     """A state of constant Darboux vector is an equilibrium under a constant end wrench (for
@@ -429,6 +429,7 @@ def test_fixed_clamp_rulings():
     assert abs(float(f["d0"][0])) < 1e-12 and abs(float(f["d0"][-1])) < 1e-12
 
 
+@pytest.mark.slow  # (a path of its own and the default solve: several compilations)
 def test_three_quarter_twist_from_the_default_start_is_the_path_equilibrium():
     """A twist by 3 pi / 4 (end pulled in by 0.3 L; a cell of the stability map): from the default
     start the solve converges on the end clamp (end frame within 1e-9 rad), on the equilibrium

@@ -59,8 +59,10 @@ def _as_arrays(scene):
 
 
 # The planar example (a planar solution warm-starting the full model under jacfwd: its own
-# compilations, about two minutes) in the slow set.
-@pytest.fixture(scope="module", params=[pytest.param("planar", marks=pytest.mark.slow), "spatial", "curved"])
+# compilations, about two minutes) and the curved band (the same derivative rules as the spatial
+# example, with the reference curvature; about a minute) in the slow set.
+@pytest.fixture(scope="module", params=[pytest.param("planar", marks=pytest.mark.slow), "spatial",
+                                                pytest.param("curved", marks=pytest.mark.slow)])
 def solved(request):
     base = _as_arrays(examples.EXAMPLES[request.param]())
     return request.param, base, js.solve(base, discretisation=examples.EXAMPLE_DISCRETISATION[request.param])

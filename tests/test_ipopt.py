@@ -70,7 +70,7 @@ def test_local_ipopt_exact_and_penalty_match_exact_elastica(planar_scene, elasti
     assert errors[1] < errors[0] / 10
 
 
-@pytest.mark.parametrize("name", ["spatial", "curved"])
+@pytest.mark.parametrize("name", ["spatial", pytest.param("curved", marks=pytest.mark.slow)])
 def test_darboux_ipopt_agrees_with_newton_in_3d(name):
     scene = getattr(examples, name)()
     disc = examples.EXAMPLE_DISCRETISATION[name]

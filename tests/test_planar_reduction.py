@@ -107,7 +107,8 @@ def test_closed_form_kkt_terms_agree_with_autodiff():
 
 
 @pytest.mark.parametrize("end_xz, angle", [((0.7, 0.0), math.pi / 4), ((0.0, 0.6), math.pi / 2),
-                                           ((0.5, 0.1), -1.2), ((0.9, 0.0), math.pi)])
+                                           ((0.5, 0.1), -1.2),
+                                           pytest.param((0.9, 0.0), math.pi, marks=pytest.mark.slow)])
 def test_planar_solver_and_general_driver_agree(end_xz, angle, monkeypatch):
     """The reduction's own solver (``stats["driver"] == "planar"``) finds the equilibrium the
     general continuation driver finds on the same functional, on the same branch."""

@@ -19,22 +19,22 @@ def _reactions(sol):
 
 @pytest.fixture(scope="module")
 def spatial_ladder():
-    """The spatial example at n_control 16 (unresolved in the reactions at 1e-6), 20, 24 (the
-    default) and 64 (the reference: its own estimate is 1e-13)."""
+    """The spatial example at n_control 16 (unresolved in the reactions at 1e-6), 24 (the
+    default) and 40 (the reference: its own estimate is below 1e-11)."""
     scene = examples.spatial()
     return scene, {n: js.solve(scene, discretisation=js.Discretisation(n_control=n), throw=False)
-                   for n in (16, 20, 24, 64)}
+                   for n in (16, 24, 40)}
 
 
 def test_estimate_is_the_error_measured_by_refinement(spatial_ladder):
     """The estimates of the energy's and the reactions' relative errors agree with the errors
-    measured against a much finer discretisation (n = 64) to within a factor 1.5, where they are
-    far above round-off."""
+    measured against a much finer discretisation (n = 40) to within a factor 1.5, where they are
+    far above round-off.  (experiments/convergence.py measures more discretisations.)"""
     _, sols = spatial_ladder
-    ref = sols[64]
+    ref = sols[40]
     assert ref.converged and float(ref.stats["energy_error_estimate"]) < 1e-11
     E, R = float(ref.energy), _reactions(ref)
-    for n in (16, 20, 24):
+    for n in (16, 24):
         sol = sols[n]
         true_e = abs(float(sol.energy) - E) / abs(E)
         true_r = np.max(np.abs(_reactions(sol) - R)) / np.max(np.abs(R))
@@ -139,6 +139,7 @@ def test_default_solve_falls_back_to_the_ribbon_where_the_developable_answer_is_
     assert js.solve(examples.spatial()).stats["formulation"] == "darboux"
 
 
+@pytest.mark.slow  # (IPOPT on the ribbon model: its own compilations)
 def test_ribbon_model_ipopt_cross_check():
     """IPOPT on the ribbon model's NLP (the formulation's own, ``ipopt_nlp``) reaches the Newton
     solver's equilibrium of the helix scene."""

@@ -185,6 +185,7 @@ def test_failed_member_does_not_poison_the_others():
         sol[2].sample(5)
 
 
+@pytest.mark.slow  # (the curved band at its sweep discretisation, scanned: a compilation of its own)
 def test_sweep_by_continuation_equals_a_loop_of_warm_started_solves():
     """continuation=True: member i starts from the last converged member's equilibrium, as a loop
     of js.solve(member, init=previous) does; member by member the same energies, reactions and
