@@ -55,7 +55,7 @@ def _width_estimate(sol):
     regression)."""
     problem = sol.meta.problem
     wunderlich = make_formulation(problem.disc, dataclasses.replace(problem.model, width_term="wunderlich"),
-                                  problem.loaded)
+                                  problem.loaded, problem.loads)
     data = scene_data(sol.scene)
     z = problem.compress(sol.control, data)
     e_s = float(problem.bending_energy(z, data))

@@ -47,8 +47,10 @@ import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._clamps import end_pose_error, end_terms, merit_scale
+from ._geometry import frame_matrix
 from ._energy import bending_density, regularity_variable
 from ._kinematics import TWIST, Kinematics, _moved, make_kinematics
+from ._loads import NO_LOADS, Loads, load_points
 from ._ribbon_energy import RibbonParams, ribbon_density
 from ._problem import equal_by_settings
 from ._resolution import ISOMETRY_TOLERANCE
@@ -131,6 +133,13 @@ class DarbouxProblem:
     # Load control of the end clamp (``Scene(end_force=...)``): five end conditions (orientation,
     # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
     loaded: bool = False
+    # The loads along the strip and a free end (``_loads.Loads``): the distributed load's
+    # potential -q . int gamma ds in the functional (its derivatives by autodiff through the
+    # integration, at the quadrature points ``load_s`` with weights ``load_w``), and no end
+    # conditions at a free end.
+    loads: Loads = NO_LOADS
+    load_s: np.ndarray | None = None
+    load_w: np.ndarray | None = None
 
     @property
     def formulation(self):
@@ -145,7 +154,10 @@ class DarbouxProblem:
     solve_start = True
     # What the planning step (``_plan.py``) may choose: the Hessian kept in its span structure
     # (O(n) factorisation) for many control values.
-    supports_structured = True
+    @property
+    def supports_structured(self):
+        # (The distributed load's Hessian is dense: autodiff through the integration.)
+        return not self.loads.distributed
     # Intrinsic unknowns (kappa_n, d0): isometric by construction, the end clamp's conditions are
     # all the constraints.
     intrinsic = True
@@ -155,8 +167,13 @@ class DarbouxProblem:
     # The predictor's gradients in the clamp poses without integrating (``pose_gradients``), and
     # the merit function from the end conditions the derivatives pass has integrated
     # (``objective_from``).
-    supports_pose_predictor = True
-    evaluates_from_constraints = True
+    @property
+    def supports_pose_predictor(self):
+        return not self.loads.any  # (the predictor is for the clamp's conditions alone)
+
+    @property
+    def evaluates_from_constraints(self):
+        return not self.loads.distributed  # (the load's work needs its own integration)
 
     @property
     def supports_exact_start(self):
@@ -165,13 +182,13 @@ class DarbouxProblem:
         places the old shape at a new start position.  Not under load control: there the start
         data carry init's end reaction on the new force's line, whose end conditions and load
         term differ from the ones init's Hessian and Jacobian belong to."""
-        return not self.loaded
+        return not (self.loaded or self.loads.any)
 
     @property
     def settings(self):
         """What identifies this discrete problem: two problems with equal settings are the same
         problem (a Solution of one warm-starts the other)."""
-        return (self.formulation, self.disc, self.model, self.loaded, self.substeps)
+        return (self.formulation, self.disc, self.model, self.loaded, self.substeps, self.loads)
     @property
     def merit_scale(self):
         return merit_scale(self.loaded)
@@ -318,10 +335,15 @@ class DarbouxProblem:
         regularity test depend on the width and the reference curvature only).  The end
         transform is integrated once, outside the returned function, so that derivatives in the
         poses (the reactions) do not differentiate through the integrator."""
-        R, p = self.end_transform(self.expand(z), data)
+        control = self.expand(z)
+        R, p = self.end_transform(control, data)
+        # (The distributed load's points in the start clamp's axes, placed by each scene.)
+        X = self._load_positions_local(control, data) if self.loads.distributed else None
 
         def f(d):
             c, load = self._end_terms(*self._placed(R, p, d), d)
+            if X is not None:
+                load = load + self._distributed_work(X, d)
             return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
 
         return f
@@ -347,7 +369,7 @@ class DarbouxProblem:
             stretch=jnp.asarray(0.0),  # arc length is the integration variable: s(1) = 1 exactly
             speed_deviation=jnp.max(jnp.abs(speed - 1.0)),
             geodesic_curvature=jnp.max(jnp.abs(kg - data.kg0)),
-            clamp_closure=jnp.max(jnp.abs(c)),
+            clamp_closure=jnp.max(jnp.abs(c), initial=0.0),
             end_pose_error=self.sampled_end_pose_error(F[-1], x[-1], data),
         )
         if self.ribbon:
@@ -363,7 +385,10 @@ class DarbouxProblem:
 
     def sampled_end_pose_error(self, F_end, x_end, data):
         """How far the sampled end (F_end, x_end) is from the end clamp (``_clamps.end_pose_error``):
-        independent of the end conditions, it measures the sampled pose with its own integration."""
+        independent of the end conditions, it measures the sampled pose with its own integration
+        (zero at a free end)."""
+        if self.loads.free_end:
+            return jnp.zeros((), x_end.dtype)
         return end_pose_error(F_end, x_end, data, self.loaded)
 
     def warm_start_state(self, init, data, old, shift, ratio):
@@ -377,7 +402,8 @@ class DarbouxProblem:
         control = init.control
         f_start = init.reactions.end.force * init.scene.strip.length**2 / init.scene.strip.bending_stiffness
         data0 = dataclasses.replace(data, wbar=old.wbar, kg0=old.kg0, p0=shift, t0=old.t0, e0=old.e0,
-                                    p1=shift + old.p1, t1=old.t1, e1=old.e1, f1=f_start)
+                                    p1=shift + old.p1, t1=old.t1, e1=old.e1, f1=f_start,
+                                    q=old.q if old.q is not None else data.q)
         return control, data0
 
     # ------------------------------------------------------------------ functional
@@ -388,17 +414,45 @@ class DarbouxProblem:
 
     def _end_terms(self, F1, x1, data):
         """The end conditions and the load potential of the end pose (F1, x1) in the scene's axes
-        (``_clamps.end_terms``)."""
+        (``_clamps.end_terms``); none at a free end."""
+        if self.loads.free_end:
+            return jnp.zeros((0,), x1.dtype), jnp.zeros((), x1.dtype)
         return end_terms(F1, x1, data, self.loaded)
 
     def load_potential(self, z, data):
-        """Potential of the dead end force, -f . gamma(1) (units B / L; zero for a clamped end).
+        """Potential of the loads (units B / L): the dead end force's -f . gamma(1) under load
+        control and the distributed load's -q . int_0^1 gamma ds (zero without loads).
 
-        gamma(1) in the scene's axes, so that a translation of the start clamp moves it (the start
+        gamma in the scene's axes, so that a translation of the start clamp moves it (the start
         clamp's reaction then balances the load)."""
-        if not self.loaded:
+        out = jnp.zeros((), z.dtype)
+        if self.loaded:
+            out = out + self._end_terms(*self.end_pose(self.expand(z), data), data)[1]
+        return out + self.distributed_potential(z, data)
+
+    def distributed_potential(self, z, data):
+        """-q . int_0^1 gamma ds (units B / L), by Gauss-Legendre quadrature on every integration
+        step (``_loads.load_points``); zero without a distributed load."""
+        if not self.loads.distributed:
             return jnp.zeros((), z.dtype)
-        return self._end_terms(*self.end_pose(self.expand(z), data), data)[1]
+        return self._distributed_work(self._load_positions_local(self.expand(z), data), data)
+
+    def _load_positions_local(self, control, data):
+        """The centre line at the load's quadrature points, in the start clamp's axes (its frame
+        integrated from the identity at the origin)."""
+        return self.poses_at(control, self._at_origin(data), jnp.asarray(self.load_s))[1]
+
+    @staticmethod
+    def _at_origin(data):
+        """The scene data with the start clamp at the origin with the identity frame (the
+        integration then runs in the start clamp's axes)."""
+        eye = jnp.eye(3, dtype=data.t0.dtype)
+        return dataclasses.replace(data, p0=jnp.zeros_like(data.p0), t0=eye[0], e0=eye[1])
+
+    def _distributed_work(self, X, d):
+        """-q . sum_k w_k gamma(s_k) with the local points X placed by the scene d's start clamp."""
+        centroid = jnp.asarray(self.load_w) @ X  # int gamma ds in the start clamp's axes
+        return -jnp.dot(d.q, d.p0 + frame_matrix(d.t0, d.e0) @ centroid)
 
     def constraint_weights(self):
         return jnp.ones(self.n_constraints)
@@ -462,7 +516,8 @@ class DarbouxProblem:
 
     def end_values(self, z, data):
         """The end conditions and the load potential (``constraints``, ``load_potential``)."""
-        return self._end_terms(*self.end_pose(self.expand(z), data), data)
+        c, load = self._end_terms(*self.end_pose(self.expand(z), data), data)
+        return c, load + self.distributed_potential(z, data)
 
     def objective_from(self, z, data, lam, mu, c, load=None):
         """``objective`` from the end conditions c (and the load potential) of z, without
@@ -487,7 +542,7 @@ class DarbouxProblem:
         through the integrator, experiments/hessian_benchmark.py); the energy's from autodiff of
         its local density."""
         _, C, Hc = self.end_derivatives(z, data, lam)
-        H = self._energy_derivatives(z, data)[1] + Hc
+        H = self._energy_derivatives(z, data)[1] + Hc + self._load_derivatives(z, data)[1]
         return H + mu * (C.T @ C), C
 
     def autodiff_hessian_and_jacobian(self, z, data, lam, mu):
@@ -521,6 +576,10 @@ class DarbouxProblem:
         lam . c + load potential (n_free, n_free) (with mu also the end part's gradient), from the
         second variation of the product of step transforms (``Kinematics.end_derivatives``, with
         the end conditions in the end pose, ``_end_conditions``)."""
+        if self.loads.free_end:  # (no end conditions)
+            N = self.n_free
+            out = (jnp.zeros((0,), z.dtype), jnp.zeros((0, N), z.dtype), jnp.zeros((N, N), z.dtype))
+            return out if mu is None else out + (jnp.zeros((N,), z.dtype),)
         return self.kinematics.end_derivatives(self.expand(z), data, self._end_conditions, self.free_full, lam, mu)
 
     def _end_pieces(self, z, data, lam, mu):
@@ -599,7 +658,16 @@ class DarbouxProblem:
         the integrator."""
         c, C, Hc, g_end = self.end_derivatives(z, data, lam, mu)
         gE, HE = self._energy_derivatives(z, data)
-        return gE + g_end, c, HE + Hc + mu * (C.T @ C), C
+        gL, HL = self._load_derivatives(z, data)
+        return gE + g_end + gL, c, HE + Hc + HL + mu * (C.T @ C), C
+
+    def _load_derivatives(self, z, data):
+        """Gradient and Hessian of ``distributed_potential`` (autodiff through the integration;
+        zeros without a distributed load)."""
+        if not self.loads.distributed:
+            N = self.n_free
+            return jnp.zeros((N,), z.dtype), jnp.zeros((N, N), z.dtype)
+        return jax.grad(self.distributed_potential)(z, data), jax.hessian(self.distributed_potential)(z, data)
 
     def _energy_derivatives(self, z, data):
         """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the
@@ -661,7 +729,8 @@ class DarbouxProblem:
     def _ipopt_hessian(self, z, data, mu, lam, sigma):
         # The Newton solver's structured second variation of the end conditions (per-step blocks
         # and prefix sums) instead of autodiff through the integrator: the same matrix, 3x cheaper.
-        return sigma * jax.hessian(self.energy)(z, data) + self.end_derivatives(z, data, lam)[2]
+        return (sigma * (jax.hessian(self.energy)(z, data) + self._load_derivatives(z, data)[1])
+                + self.end_derivatives(z, data, lam)[2])
 
     # ------------------------------------------------------------------ shape measures
     def _nodes(self, z, data):
@@ -683,6 +752,9 @@ class DarbouxProblem:
     def initial_state(self, data):
         """Start state of the continuation and the end clamp pose it has: the uniform state
         (kappa_n = c, d0 = eta) whose end pose fits the clamp best (``_start.initial_state``)."""
+        if self.loads.free_end:  # the unbent strip: an equilibrium without loads
+            zero = jnp.zeros(self.n, data.wbar.dtype)
+            return (zero, zero), (data.p1, data.t1, data.e1)
         return _initial_state(self.kinematics, self.model.clamp_ruling, data)
 
     # ------------------------------------------------------------------ evaluation
@@ -723,7 +795,8 @@ class DarbouxProblem:
 
 
 @functools.lru_cache(maxsize=32)
-def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False) -> DarbouxProblem:
+def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False,
+                         loads: Loads = NO_LOADS) -> DarbouxProblem:
     n, p = disc.n_control, disc.degree
     basis = make_basis(n, p, disc.n_gauss)
     interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
@@ -739,6 +812,8 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     kinematics = make_kinematics(basis, substeps, grid, _uses_local_basis)
     if model.formulation == "ribbon":
         kinematics = dataclasses.replace(kinematics, torsion=TWIST)
+    load_s, load_w = load_points(kinematics.n_steps) if loads.distributed else (None, None)
     return DarbouxProblem(disc=disc, model=model, kinematics=kinematics, n_free=n_free,
-                          n_constraints=5 if loaded else 6, groups=np.arange(n_free), check_basis=check_basis,
-                          check_local=check_local, check_cols=check_cols, free_full=free_full, loaded=bool(loaded))
+                          n_constraints=0 if loads.free_end else (5 if loaded else 6), groups=np.arange(n_free),
+                          check_basis=check_basis, check_local=check_local, check_cols=check_cols, free_full=free_full,
+                          loaded=bool(loaded), loads=loads, load_s=load_s, load_w=load_w)

@@ -23,6 +23,7 @@ class Formulation(Protocol):
     disc: object  # Discretisation
     model: object  # Model
     loaded: bool  # the end clamp under load control (Scene(end_force=...))
+    loads: object  # the loads along the strip and a free end (_loads.Loads; static)
     n_free: int  # free unknowns
     n_constraints: int
     groups: object  # (n_free,) the 3-vector (or scalar) each unknown belongs to (Jacobi scaling)

@@ -56,7 +56,9 @@ def constrained_spectrum(H, C):
 
 def constrained_basis(C):
     """An orthonormal basis Z (columns) of null(C), and the condition number of C."""
-    m = C.shape[0]
+    m, n = C.shape
+    if m == 0:  # no constraints (a free end): the whole space, condition 1
+        return jnp.eye(n, dtype=C.dtype), jnp.ones((), C.dtype)
     _, sv, Vt = jnp.linalg.svd(C, full_matrices=True)
     return Vt[m:].T, sv[0] / jnp.maximum(sv[-1], 1e-300)
 

@@ -145,7 +145,7 @@ def kkt_solve(factor, C, m, g, c):
     # Dual regularisation [H C^T M; M C -delta I]: at flat states the linearised constraints are
     # rank deficient (out-of-plane motions enter them only quadratically), and without it the
     # multiplier step would be arbitrary there.
-    S = S + 1e-8 * jnp.max(jnp.abs(jnp.diag(S))) * jnp.eye(S.shape[0])
+    S = S + 1e-8 * jnp.max(jnp.abs(jnp.diag(S)), initial=0.0) * jnp.eye(S.shape[0])
     dnu = jnp.linalg.solve(S, m * c - CM @ Hg)
     return -(Hg + HC @ dnu), dnu
 

@@ -31,6 +31,7 @@ import jax
 import numpy as np
 
 from ._darboux import make_darboux_problem
+from ._loads import NO_LOADS, Loads, loads_of
 from ._planar import is_planar, make_planar_problem
 from ._problem import make_problem
 from ._scene import CONSTRAINTS, METHODS, Discretisation, InvalidSceneError, Model, Scene
@@ -50,16 +51,20 @@ def is_traced(*trees) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
-def make_formulation(disc: Discretisation, model: Model, loaded: bool = False):
+def make_formulation(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS):
     """The discrete problem of a model's formulation (cached per settings); ``loaded``: the end
-    clamp under load control (``Scene(end_force=...)``), a static choice like the model."""
+    clamp under load control (``Scene(end_force=...)``), ``loads``: the loads along the strip and
+    a free end (``_loads.Loads``), static choices like the model."""
     if model.formulation in ("darboux", "ribbon"):
-        return make_darboux_problem(disc, model, loaded=loaded)
+        return make_darboux_problem(disc, model, loaded=loaded, loads=loads)
     if model.formulation == "planar":
-        return make_planar_problem(disc, model, loaded)
+        return make_planar_problem(disc, model, loaded, loads)
     if loaded:
         raise InvalidSceneError("end_force (load control) needs the Darboux formulation or the planar "
                                 "reduction; the local formulation has no load control")
+    if loads.any:
+        raise InvalidSceneError("distributed loads and free ends need the Darboux formulation or the planar reduction; "
+                                "the local formulation has clamped ends only")
     return make_problem(disc, model)
 
 
@@ -197,11 +202,18 @@ def _compatible(init_problem, problem) -> bool:
     # interpolated onto this one (``_resolution.transfer``).
     other_disc = (init_problem.formulation == problem.formulation and init_problem.model == problem.model
                   and init_problem.loaded == problem.loaded and not same_disc
+                  and init_problem.loads == problem.loads
                   and init_problem.disc.degree == problem.disc.degree)
     # A clamped-end Solution starts a load-controlled solve and vice versa (same unknowns).
     other_end = (problem.formulation != "local" and init_problem.formulation == problem.formulation and same_disc
-                 and init_problem.model == problem.model and init_problem.loaded != problem.loaded)
-    return from_planar or other_end or other_disc
+                 and init_problem.model == problem.model and init_problem.loaded != problem.loaded
+                 and init_problem.loads == problem.loads)
+    # A Solution without a distributed load starts one with a load (the load is ramped from
+    # zero) and vice versa: the same unknowns and end conditions.
+    other_load = (problem.formulation != "local" and init_problem.formulation == problem.formulation and same_disc
+                  and init_problem.model == problem.model and init_problem.loaded == problem.loaded
+                  and init_problem.loads.free_end == problem.loads.free_end)
+    return from_planar or other_end or other_disc or other_load
 
 
 def curvature_changes(scene: Scene, init) -> bool:
@@ -241,6 +253,7 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
     # interpolated onto it.)
     disc = discretisation or (init.meta.problem.disc if init is not None else Discretisation())
     loaded = scene.end_force is not None  # load control: static, like the model
+    loads = loads_of(scene)
     if loaded and method == "ipopt":
         raise InvalidSceneError("end_force (load control) is solved with method='newton' or 'lbfgs'; "
                                 "method='ipopt' supports clamped ends only")
@@ -250,7 +263,7 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
             "the planar reduction needs a planar scene (both clamps in the start clamp's bending plane, "
             "equal width directions, reference_curvature 0); use model=jaxstrip.Model() for this scene"
             + (" and a Solution of the full model as init" if init is not None else ""))
-    problem = make_formulation(disc, model, loaded)
+    problem = make_formulation(disc, model, loaded, loads)
     if init is not None and not _compatible(init.meta.problem, problem):
         raise InvalidSceneError("init was solved with another model (or a discretisation of another degree); pass "
                                 "the same model= (and degree) as for init")
@@ -266,7 +279,9 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
     opts = _options(method, constraints, bool(stationary), structured,
                     problem.supports_pose_predictor and not loaded and not curvature_changes(scene, init),
                     problem.evaluates_from_constraints and not loaded, bool(estimate))
-    driver = "planar" if (problem.formulation == "planar" and not loaded and default and not traced) else "general"
+    # (The planar reduction's own solver is for clamped ends without loads.)
+    driver = ("planar" if (problem.formulation == "planar" and not loaded and not loads.any and default and not traced)
+              else "general")
     may_start_exactly = default and problem.supports_exact_start
     exact = (init is not None and may_start_exactly
              and init.meta.problem.settings == problem.settings

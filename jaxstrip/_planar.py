@@ -45,6 +45,7 @@ import numpy as np
 from ._basis import _design
 from ._darboux import (MIN_PREBEND, DarbouxProblem, augmented_objective, intrinsic_ipopt_nlp, loop_penalty,
                        make_darboux_problem, merit_scale)
+from ._loads import NO_LOADS, Loads
 from ._problem import equal_by_settings
 from ._resolution import ISOMETRY_TOLERANCE
 from ._linalg import kkt_dense_solve
@@ -74,13 +75,17 @@ def is_planar(scene) -> bool:
         e = e - np.dot(e, t) * t
         return t, e / np.linalg.norm(e)
 
-    (t0, e0), (t1, e1) = frame(scene.start), frame(scene.end)
-    d = (np.asarray(scene.end.position, float) - np.asarray(scene.start.position, float)) / float(scene.strip.length)
-    off = max(abs(float(np.dot(d, e0))), abs(float(np.dot(t1, e0))), float(np.max(np.abs(e1 - e0))))
-    force = getattr(scene, "end_force", None)
-    if force is not None:  # an end force (load control) must lie in the plane too
-        force = np.asarray(force, float)
-        off = max(off, abs(float(np.dot(force, e0))) / float(np.linalg.norm(force)))
+    t0, e0 = frame(scene.start)
+    off = 0.0
+    if scene.end is not None:  # (a free end leaves the plane only under an out-of-plane load)
+        t1, e1 = frame(scene.end)
+        d = (np.asarray(scene.end.position, float) - np.asarray(scene.start.position, float)) / float(scene.strip.length)
+        off = max(abs(float(np.dot(d, e0))), abs(float(np.dot(t1, e0))), float(np.max(np.abs(e1 - e0))))
+    # An end force (load control) and a distributed load must lie in the plane too.
+    for force in (getattr(scene, "end_force", None), getattr(scene, "distributed_load", None)):
+        if force is not None and np.linalg.norm(np.asarray(force, float)) > 0:
+            force = np.asarray(force, float)
+            off = max(off, abs(float(np.dot(force, e0))) / float(np.linalg.norm(force)))
     return bool(off <= PLANAR_TOL and float(scene.strip.reference_curvature) == 0.0 and np.all(np.isfinite(t0)))
 
 
@@ -105,6 +110,10 @@ class PlanarProblem:
     mass: np.ndarray  # (n, n): int_0^1 N_i N_j ds (Gauss, exact): Xi = z^T M z / 2
     check_integral: np.ndarray  # as quad_integral on N_CHECK points per span (end_pose_error)
     check_weight: np.ndarray
+    # The loads along the strip and a free end (``_loads.Loads``); the distributed load's work
+    # uses the quadrature weights times (1 - s_q): int_0^1 gamma = p0 + int_0^1 (1 - s) t ds.
+    loads: Loads = NO_LOADS
+    load_weight: np.ndarray | None = None
 
     formulation = "planar"
     solve_start = True  # the start arc is an exact equilibrium
@@ -113,14 +122,17 @@ class PlanarProblem:
     supports_exact_start = False
     # (Nor the predictor's gradients without integrating: they are for the six spatial conditions.)
     supports_pose_predictor = False
-    evaluates_from_constraints = True
+
+    @property
+    def evaluates_from_constraints(self):
+        return not self.loads.distributed  # (the merit function needs the load's work too)
     intrinsic = True
     # (Isometric exactly: the sampled surface is the Darboux one with d0 = 0.)
     isometry_tolerance = ISOMETRY_TOLERANCE
 
     @property
     def settings(self):
-        return (self.formulation, self.disc, self.model, self.loaded)
+        return (self.formulation, self.disc, self.model, self.loaded, self.loads)
 
     @property
     def n(self):
@@ -153,7 +165,7 @@ class PlanarProblem:
         Darboux formulation's Magnus method, to 1e-12.)"""
         zero = jnp.zeros((), z.dtype)
         return dict(stretch=zero, speed_deviation=zero, developability=zero, geodesic_curvature=zero,
-                    clamp_closure=jnp.max(jnp.abs(self.constraints(z, data))),
+                    clamp_closure=jnp.max(jnp.abs(self.constraints(z, data)), initial=0.0),
                     end_pose_error=self.end_pose_error(z, data),
                     regularity_margin=jnp.ones((), z.dtype))
 
@@ -248,6 +260,8 @@ class PlanarProblem:
         return jnp.dot(w, jnp.cos(theta)), jnp.dot(w, jnp.sin(theta)), jnp.dot(jnp.asarray(self.end_integral), z)
 
     def constraints(self, z, data):
+        if self.loads.free_end:  # (no end conditions)
+            return jnp.zeros((0,), z.dtype)
         X, Z, theta_end = self._plane(data)
         X1, Z1, theta1 = self._end(z)
         if self.loaded:
@@ -259,12 +273,20 @@ class PlanarProblem:
         return jnp.stack([X1 - X, Z1 - Z, jnp.sin(theta1 - theta_end)])
 
     def load_potential(self, z, data):
-        """-f . gamma(1), with gamma(1) = p0 + X1 t0 + Z1 eta0 (see ``DarbouxProblem``)."""
-        if not self.loaded:
-            return jnp.zeros((), z.dtype)
-        X1, Z1, _ = self._end(z)
+        """-f . gamma(1), with gamma(1) = p0 + X1 t0 + Z1 eta0 (see ``DarbouxProblem``), under load
+        control, and the distributed load's -q . int_0^1 gamma ds (``_loads.py``: closed form in
+        theta, int gamma = p0 + int (1 - s) t ds)."""
+        out = jnp.zeros((), z.dtype)
         eta0 = jnp.cross(data.t0, data.e0)
-        return -jnp.dot(data.f1, data.p0 + X1 * data.t0 + Z1 * eta0)
+        if self.loaded:
+            X1, Z1, _ = self._end(z)
+            out = out - jnp.dot(data.f1, data.p0 + X1 * data.t0 + Z1 * eta0)
+        if self.loads.distributed:
+            theta = jnp.asarray(self.quad_integral) @ z
+            v = jnp.asarray(self.load_weight)
+            centroid = data.p0 + jnp.dot(v, jnp.cos(theta)) * data.t0 + jnp.dot(v, jnp.sin(theta)) * eta0
+            out = out - jnp.dot(data.q, centroid)
+        return out
 
     def kkt_terms(self, z, lam, data, hessian=True):
         """Closed forms of what the KKT Newton step needs, O(Q n^2) with Q quadrature points:
@@ -301,6 +323,8 @@ class PlanarProblem:
         under load control) and the end tangent's angle to the clamp's without the sine (rad).
         It catches a quadrature too coarse for the curvature and an end tangent turned by pi, both
         of which satisfy the end conditions."""
+        if self.loads.free_end:
+            return jnp.zeros((), z.dtype)
         X, Z, theta_end = self._plane(data)
         theta = jnp.asarray(self.check_integral) @ z
         w = jnp.asarray(self.check_weight)
@@ -344,7 +368,11 @@ class PlanarProblem:
 
     def initial_state(self, data):
         """The uniform arc (constant kappa = c, |c| >= MIN_PREBEND) whose end pose best fits the
-        requested one (as the Darboux start state restricted to planar arcs), closed form."""
+        requested one (as the Darboux start state restricted to planar arcs), closed form; the
+        unbent strip for a free end."""
+        if self.loads.free_end:
+            zero = jnp.zeros(self.n, data.wbar.dtype)
+            return (zero, zero), (data.p1, data.t1, data.e1)
 
         X, Z, theta_end = self._plane(data)
         cs = np.linspace(-4.0 * np.pi, 4.0 * np.pi, 161)
@@ -352,6 +380,14 @@ class PlanarProblem:
         x1, z1 = jnp.sin(cs) / cs, (1.0 - jnp.cos(cs)) / cs
         cost = jnp.sin(0.5 * (cs - theta_end)) ** 2 * 4.0 + (x1 - X) ** 2 + (z1 - Z) ** 2 + 1e-9 * cs**2
         cost = cost + loop_penalty(cs)  # as the Darboux start state (see _darboux.LOOP_PENALTY)
+        if self.loads.distributed:
+            # Of two arcs that fit equally well (a symmetric scene: bent up or down), the one that
+            # sags along the load: the load's work on the arc, int (1 - s) t ds in closed form,
+            # breaks the tie (an arch bent against its load snaps through on the way).
+            eta0 = jnp.cross(data.t0, data.e0)
+            qx, qz = jnp.dot(data.q, data.t0), jnp.dot(data.q, eta0)
+            work = (qx * (1.0 - jnp.cos(cs)) + qz * (cs - jnp.sin(cs))) / cs**2
+            cost = cost - 1e-6 * jnp.tanh(work)
         c = cs[jnp.argmin(cost)]
         k = jnp.full(self.n, 1.0) * c
         eta0 = jnp.cross(data.t0, data.e0)
@@ -465,7 +501,7 @@ def _integrated_basis(basis, s):
 
 
 @functools.lru_cache(maxsize=32)
-def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False) -> PlanarProblem:
+def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS) -> PlanarProblem:
     base = make_darboux_problem(disc, Model(width_term=model.width_term, clamp_ruling="free"))
     basis = base.basis
     h = 1.0 / basis.n_elem
@@ -479,7 +515,8 @@ def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False
     s_check, w_check = rule(N_CHECK)
     B0, wq = np.asarray(basis.values[0]), np.asarray(basis.weight)
     return PlanarProblem(darboux=base, disc=disc, model=model, n_free=disc.n_control,
-                         n_constraints=2 if loaded else 3, groups=np.arange(disc.n_control), loaded=bool(loaded),
+                         n_constraints=0 if loads.free_end else (2 if loaded else 3), groups=np.arange(disc.n_control),
+                         loaded=bool(loaded), loads=loads, load_weight=w * (1.0 - s),
                          quad_integral=_integrated_basis(basis, s), quad_weight=w,
                          end_integral=_integrated_basis(basis, np.array([1.0]))[0],
                          mass=B0.T @ (wq[:, None] * B0), check_integral=_integrated_basis(basis, s_check),

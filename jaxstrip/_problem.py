@@ -24,6 +24,7 @@ import numpy as np
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import local_values, point_quantities, point_quantities_batched
 from ._geometry import clamp_frame, normalise, safe_norm
+from ._loads import NO_LOADS
 from ._ribbon_energy import ribbon_params_from_strip
 from ._scene import Discretisation, Model, Scene
 
@@ -39,7 +40,7 @@ GAUGE_WEIGHT = 1e2
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
-    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu"], meta_fields=[])
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class SceneData:
     """A scene in dimensionless form: lengths / L, start clamp at the origin, forces in B / L^2.
@@ -63,6 +64,11 @@ class SceneData:
     # sqrt(12 (1 - nu^2)) b^2 / (h L) and the Poisson ratio (read only by Model(formulation="ribbon")).
     stretching: jax.Array = None
     nu: jax.Array = None
+    # The uniform dead load per unit length, q L^3 / B in world axes (zero without one; read only
+    # by problems that carry it, ``_loads.Loads``).  For a free end (``Scene(end=None)``) p1, t1,
+    # e1 are the unbent strip's end pose (start tangent, start width direction), never read as
+    # conditions.
+    q: jax.Array = None
 
 
 def equal_by_settings(cls):
@@ -79,9 +85,14 @@ def scene_data(scene: Scene) -> SceneData:
     L = jnp.asarray(scene.strip.length, dtype=float)
     ribbon = ribbon_params_from_strip(scene.strip)
     t0, e0, _ = clamp_frame(jnp.asarray(scene.start.tangent, float), jnp.asarray(scene.start.width_direction, float))
-    t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
     p0 = jnp.asarray(scene.start.position, float)
-    p1 = (jnp.asarray(scene.end.position, float) - p0) / L
+    if scene.end is None:  # (a free end: the unbent strip's end pose, never a condition)
+        t1, e1, p1 = t0, e0, t0
+    else:
+        t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
+        p1 = (jnp.asarray(scene.end.position, float) - p0) / L
+    q = (jnp.zeros(3) if getattr(scene, "distributed_load", None) is None
+         else jnp.asarray(scene.distributed_load, float) * L**3 / scene.strip.bending_stiffness)
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)
     else:
@@ -92,7 +103,7 @@ def scene_data(scene: Scene) -> SceneData:
         wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
         kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
         p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1, f1=f1, a1=a1,
-        stretching=ribbon.lam, nu=ribbon.nu,
+        stretching=ribbon.lam, nu=ribbon.nu, q=q,
     )
 
 
@@ -119,6 +130,7 @@ class Problem:
     loaded: bool = False
 
     formulation = "local"
+    loads = NO_LOADS  # (clamped ends only, no loads along the strip)
     # What the planning step (``_plan.py``) may choose for this formulation: the dense Hessian,
     # starts from the default state or from a Solution's values only.
     supports_structured = False
@@ -300,7 +312,7 @@ class Problem:
         sigma = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (tg[1:] + tg[:-1]) * jnp.diff(s / s[-1]))])
         return s, dict(position=B[0] @ G, director=v[:, 12:13] * t + e, kappa_n=pq["kn"], kappa_g=pq["kg"],
                        tau_g=tg, d0=v[:, 12], energy_density=pq["energy"] / pq["speed"], regularity=pq["x"],
-                       sigma=sigma)
+                       sigma=sigma, frame=jnp.stack([t, e, jnp.cross(t, e)], axis=2))
 
     def _arc_length_table(self, control):
         """Cumulative arc length at the knots (element boundaries), 16-point Gauss per element."""

@@ -202,6 +202,19 @@ class Clamp:
 class Scene:
     """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L.
 
+    ``end=None`` leaves the end at arc length L free (a cantilever): no end conditions, the
+    natural boundary conditions there (no force, no moment), and the start clamp's reactions
+    balance the loads.
+
+    ``distributed_load`` (optional, a 3-vector, force per unit length: N/m for SI input) is a
+    uniform dead load in world axes along the whole strip, for instance its weight
+    rho g h b times the downward unit vector.  The equilibrium is a stationary point of the total
+    potential  Pi = E_bending - int_0^L q . (gamma(s) - start.position) ds  (with the end force's
+    work below where both are given); ``sol.energy`` stays the bending energy and
+    ``sol.stats["potential"]`` is Pi.  Like the clamps it is an array leaf: a new value does not
+    recompile, and solves are differentiable in it and can be vmapped over it (whether there is
+    a load at all, and whether the end is free, are static choices).
+
     ``end_force`` (optional, a 3-vector, force units: N for SI input) puts the end clamp under load
     control: the clamp keeps its orientation (tangent and width direction) and its position across
     the force, i.e. it stays on the line through ``end.position`` along the force, and slides
@@ -215,10 +228,22 @@ class Scene:
 
     strip: Strip
     start: Clamp
-    end: Clamp
+    end: Clamp | None
     end_force: np.ndarray | None = None
+    distributed_load: np.ndarray | None = None
 
     def __post_init__(self):
+        if self.end is None and self.end_force is not None:
+            raise InvalidSceneError("end_force puts an end clamp under load control and needs end=Clamp(...); a free end "
+                                    "(end=None) takes no end_force")
+        if self.distributed_load is not None:
+            q = _as_float(self.distributed_load, "scene distributed_load", (3,))
+            object.__setattr__(self, "distributed_load", q)
+            if _concrete(q) and not np.all(np.isfinite(np.asarray(q, dtype=np.float64))):
+                raise InvalidSceneError(f"scene distributed_load must be finite, got {np.asarray(q).tolist()} "
+                                        "(a force per unit length in world axes, e.g. [0, 0, -rho g h b])")
+        if self.end is None:
+            return  # (a free end: nothing to reach)
         if self.end_force is not None:
             force = _as_float(self.end_force, "scene end_force", (3,))
             object.__setattr__(self, "end_force", force)

@@ -203,7 +203,8 @@ class Solution:
         sigma' = tau_g, sigma(0) = 0), the regularity variable x; the bending energy density per
         unit length (energy / length); the largest principal curvature across the width,
         ``max_curvature`` (1 / length), and the bending stress there, ``bending_stress``
-        (E h kappa / (2 (1 - nu^2)), units of E)."""
+        (E h kappa / (2 (1 - nu^2)), units of E); the Darboux frame: ``tangent``, ``width_direction``
+        and the surface ``normal`` (n, 3), unit vectors in world axes."""
         self._check(allow_unconverged)
         return _fields(self, n)
 
@@ -244,7 +245,8 @@ def _fields(sol: Solution, n: int):
     B = sol.scene.strip.bending_stiffness
     s, ev = sol.meta.problem.evaluate_uniform(sol.control, scene_data(sol.scene), n)
     out = dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
-               energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"], sigma=ev["sigma"])
+               energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"], sigma=ev["sigma"],
+               tangent=ev["frame"][:, :, 0], width_direction=ev["frame"][:, :, 1], normal=ev["frame"][:, :, 2])
     return dict(out, **_stress(sol.scene.strip, out))
 
 

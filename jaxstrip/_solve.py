@@ -90,7 +90,7 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
 @functools.lru_cache(maxsize=None)
 def _refined_problem(problem):
     """The problem on the discretisation with every knot span halved (the error estimate's)."""
-    return make_formulation(refined(problem.disc), problem.model, problem.loaded)
+    return make_formulation(refined(problem.disc), problem.model, problem.loaded, problem.loads)
 
 
 @functools.lru_cache(maxsize=None)
@@ -183,7 +183,7 @@ def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, optio
         # which the penalty leaves at O(1 / weight).  Not the fine-grid violation above: that
         # one also measures the local discretisation's error between the quadrature points
         # (0.14 on the spatial example at n = 20 with the constraints exact, at every weight).
-        penalised = float(jnp.max(jnp.abs(problem.constraints(z, data))))
+        penalised = float(jnp.max(jnp.abs(problem.constraints(z, data)), initial=0.0))
         diag = dict(diag, penalised_violation=jnp.asarray(penalised))
         if int(result) == 0 and not penalised <= PENALTY_VIOLATION:
             # IPOPT converged on the penalised objective, to a state far off the isometry: not
@@ -209,8 +209,9 @@ def _default_start(problem):
 
     def start(data):
         control, (p1, t1, e1) = problem.initial_state(data)
-        # The unstressed start carries no end force: the continuation ramps it from zero.
-        data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1, f1=jnp.zeros_like(data.f1))
+        # The unstressed start carries no end force and no distributed load: the continuation
+        # ramps them from zero.
+        data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1, f1=jnp.zeros_like(data.f1), q=jnp.zeros_like(data.q))
         return problem.compress(control, data0), data0
 
     return _jit(start)

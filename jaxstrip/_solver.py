@@ -462,14 +462,14 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         return _MeritTerms(g, c, H, C, f0, factor, delta)
 
     def converged(z, t):
-        return (jnp.max(jnp.abs(t.g)) <= gtol * jnp.maximum(1.0, jnp.abs(t.merit))) & (jnp.max(jnp.abs(t.c)) <= ctol)
+        return (jnp.max(jnp.abs(t.g)) <= gtol * jnp.maximum(1.0, jnp.abs(t.merit))) & (jnp.max(jnp.abs(t.c), initial=0.0) <= ctol)
 
     def step(z, lam, t):
         # The Newton step with its line search on the merit function (the derivatives at z
         # are also the stage's Hessian and Jacobian when z is the last iterate).
         g, c, H, C, f0, factor, delta = t
         gnorm = jnp.max(jnp.abs(g))
-        cmax = jnp.max(jnp.abs(c))
+        cmax = jnp.max(jnp.abs(c), initial=0.0)
         CM = C * m[:, None]
         dz, dnu = kkt_solve(factor, C, m, g, c)
         # (H + mu C^T M C) dz + C^T M dnu = -grad Phi with C dz = -c is the Newton step on the
@@ -486,7 +486,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
         # nearly rank-deficient constraint Jacobian (flat states) and would make the merit function
         # unbounded; take the primal Newton step with the current multipliers instead.
         nu0 = lam + mu * c
-        wild = jnp.max(jnp.abs(dnu)) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0)))
+        wild = jnp.max(jnp.abs(dnu), initial=0.0) > 10.0 * jnp.maximum(1.0, jnp.max(jnp.abs(nu0), initial=0.0))
         wild = wild & problem.dual_safeguard
         # (once the primal problem is solved, the first-order update lam + mu c still applies).
         primal_done = gnorm <= 1e-6 * jnp.maximum(1.0, jnp.abs(f0))
@@ -551,7 +551,7 @@ def kkt_newton_minimise(problem: Problem, z, lam, mu, data, gtol, ctol, max_step
                               jnp.asarray(jnp.inf, z.dtype), factor0, jnp.asarray(0.0, z.dtype))
     s = kkt_newton(Corrector(at, converged, step, carries_terms=False), z, lam, max_steps, placeholder)
     t = s.terms
-    return _KKT(s.z, s.lam, s.steps, s.result, jnp.max(jnp.abs(t.g)), jnp.max(jnp.abs(t.c)), t.hessian, t.factor,
+    return _KKT(s.z, s.lam, s.steps, s.result, jnp.max(jnp.abs(t.g)), jnp.max(jnp.abs(t.c), initial=0.0), t.hessian, t.factor,
                 t.jacobian, t.delta > 0)
 
 
@@ -580,7 +580,7 @@ def kkt_root_iteration(terms, energy, m, z, lam, gtol, ctol, max_steps, halvings
     start, where known)."""
     def converged(z, t):
         g, c = t[0], t[1]
-        return (jnp.max(jnp.abs(g)) <= gtol * jnp.maximum(1.0, jnp.abs(energy(z)))) & (jnp.max(jnp.abs(c)) <= ctol)
+        return (jnp.max(jnp.abs(g)) <= gtol * jnp.maximum(1.0, jnp.abs(energy(z)))) & (jnp.max(jnp.abs(c), initial=0.0) <= ctol)
 
     def size(g, c):
         r = jnp.dot(g, g) + jnp.dot(m * c, m * c)
@@ -631,7 +631,7 @@ def kkt_root(problem: Problem, z, lam, data, gtol, ctol, max_steps):
                            ctol, max_steps, 40)
     # The factor is only needed at the end (the continuation's predictor): factorise once.
     factor, delta = factorise(r.hessian, jnp.asarray(problem.groups))
-    return _KKT(r.z, r.lam, r.steps, r.result, jnp.max(jnp.abs(r.g)), jnp.max(jnp.abs(r.c)), r.hessian, factor,
+    return _KKT(r.z, r.lam, r.steps, r.result, jnp.max(jnp.abs(r.g)), jnp.max(jnp.abs(r.c), initial=0.0), r.hessian, factor,
                 r.jacobian, delta > 0)
 
 
@@ -720,7 +720,7 @@ def constrained_minimise(problem: Problem, opts: SolverOptions, z, lam, mu, data
     def body(s):
         r = inner(problem, s.z, data, s.lam, s.mu, gtol, max_inner)
         c = problem.constraints(r.z, data)
-        cmax = jnp.max(jnp.abs(c))
+        cmax = jnp.max(jnp.abs(c), initial=0.0)
         inner_ok = r.result == 0
         met = inner_ok & (cmax <= ctol)
         failed = (~inner_ok) & (r.result != int(RESULTS.max_steps_reached))
@@ -763,7 +763,9 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     kg0 = a.kg0 + h * (b.kg0 - a.kg0)
     # (The ribbon's stretching parameter with the width; the Poisson ratio is the target's.)
     lam = b.stretching if a.stretching is None or b.stretching is None else a.stretching + h * (b.stretching - a.stretching)
-    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu)
+    # (The distributed load linearly, from zero at the default start.)
+    q = b.q if a.q is None or b.q is None else (1 - h) * a.q + h * b.q
+    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q)
     return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 
 

@@ -10,9 +10,9 @@ import dataclasses
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import fsolve
+from scipy.optimize import brentq, fsolve
 
-__all__ = ["Elastica", "clamped_elastica", "elastica_second_variation"]
+__all__ = ["Elastica", "clamped_elastica", "elastica_second_variation", "Cantilever", "loaded_cantilever"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,3 +106,42 @@ def elastica_second_variation(el: Elastica, n: int = 2000, count: int = 3):
     _, _, Vt = np.linalg.svd(B, full_matrices=True)
     Z = Vt[2:].T
     return np.linalg.eigvalsh(Z.T @ A @ Z)[:count]
+
+
+@dataclasses.dataclass(frozen=True)
+class Cantilever:
+    """A planar cantilever of unit length and unit bending stiffness under a uniform dead load q
+    per unit length, downwards (-z), clamped at the origin along +x, free at s = 1.
+
+    theta(s) is the tangent angle from +x towards +z (negative: the strip hangs down).
+    ``potential`` is (1/2) int theta'^2 ds - int q . gamma ds = (1/2) int theta'^2 + q int z ds;
+    ``tip`` the end position (x, z) and ``tip_angle`` theta(1)."""
+
+    load: float
+    tip: np.ndarray
+    tip_angle: float
+    potential: float
+    root_curvature: float
+
+
+def loaded_cantilever(load: float) -> Cantilever:
+    """The large-deflection cantilever under a uniform dead load q = ``load`` (in units B / L^3),
+    by shooting on the curvature at the clamp: theta'' = q (1 - s) cos theta (the bending moment
+    of the load beyond s), theta(0) = 0, theta'(1) = 0 (no moment at the free end), integrated
+    with DOP853 at rtol 1e-13 together with x' = cos theta, z' = sin theta, the bending energy
+    and int z ds.  Independent of the solver."""
+    q = float(load)
+
+    def run(k0):
+        def rhs(s, y):
+            th, k, x, z, e, zint = y
+            return [k, q * (1.0 - s) * np.cos(th), np.cos(th), np.sin(th), 0.5 * k * k, z]
+        return solve_ivp(rhs, (0.0, 1.0), [0.0, k0, 0.0, 0.0, 0.0, 0.0], method="DOP853", rtol=1e-13,
+                         atol=1e-15).y[:, -1]
+
+    # (The root curvature lies in [-q/2, 0]: the small-load value is -q/2 and the lever arm only
+    # shortens as the strip hangs down.)
+    k0 = -q / 2 if q == 0 else brentq(lambda k: run(k)[1], -0.5 * q - 1e-12, 0.0, xtol=1e-16, rtol=1e-15)
+    y = run(k0)
+    return Cantilever(load=q, tip=np.array([y[2], y[3]]), tip_angle=float(y[0]), potential=float(y[4] + q * y[5]),
+                      root_curvature=float(k0))

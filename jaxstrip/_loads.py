@@ -1,0 +1,64 @@
+r"""Loads along the strip: which a discrete problem carries, and the potential of a uniform dead load.
+
+A uniform dead load q (force per unit length, world axes; dimensionless q L^3 / B in the scene
+data) does the work  W = int_0^1 q . gamma(s) ds  on the centre line gamma (lengths / L), and the
+equilibrium is a stationary point of the total potential  Pi = Xi - W  (with the end force's work
+where the end clamp is under load control).  With the start clamp at p0,
+
+    int_0^1 gamma ds  =  p0 + int_0^1 (1 - s) t(s) ds          (integration by parts),
+
+which the planar reduction evaluates in closed form from theta(s); the Darboux formulation
+integrates gamma itself (``load_points``: Gauss-Legendre points on every integration step,
+where the frame integration's partial Magnus steps give the pose to its own order).
+
+A free end (``Scene(end=None)``) has no end conditions: the Ritz method's natural boundary
+conditions at s = 1 (no force, no moment) hold in the limit of refinement, like the free ruling
+angle's at the clamps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS"]
+
+# Gauss-Legendre points per integration step of the distributed load's work (Darboux
+# formulation): gamma is smooth within a step (a spline's Magnus integral), so 4 points
+# integrate it to the frame integration's own accuracy.
+LOAD_GAUSS = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class Loads:
+    """Which loads a discrete problem carries: static, part of its settings (a new value of a load
+    does not recompile; a load where there was none, or a free end, does).
+
+    free_end: the end at s = 1 is free (``Scene(end=None)``): no end conditions.
+    distributed: a uniform dead load along the strip (``Scene(distributed_load=...)``).
+    """
+
+    free_end: bool = False
+    distributed: bool = False
+
+    @property
+    def any(self) -> bool:
+        return self.free_end or self.distributed
+
+
+NO_LOADS = Loads()
+
+
+def loads_of(scene) -> Loads:
+    """The static load layout of a scene."""
+    return Loads(free_end=scene.end is None, distributed=getattr(scene, "distributed_load", None) is not None)
+
+
+def load_points(n_steps: int, per_step: int = LOAD_GAUSS) -> tuple[np.ndarray, np.ndarray]:
+    """Arc lengths (n_steps * per_step,) and weights of Gauss-Legendre quadrature on each of
+    n_steps equal steps of [0, 1]."""
+    x, w = np.polynomial.legendre.leggauss(per_step)
+    h = 1.0 / n_steps
+    s = (np.arange(n_steps)[:, None] + 0.5 * (x[None, :] + 1.0)) * h
+    return s.ravel(), np.broadcast_to(0.5 * h * w, (n_steps, per_step)).ravel().copy()

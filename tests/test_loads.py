@@ -1,0 +1,175 @@
+"""Loads along the strip and free ends: a cantilever under a uniform dead load against its closed
+forms (small loads) and a shooting solution of its large deflection (``reference.loaded_cantilever``),
+the reactions' balance, the Darboux formulation against the planar reduction, derivatives in the
+load against central differences, vmap against a loop, and bad input."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip.reference import loaded_cantilever
+
+STRIP = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+B = float(STRIP.bending_stiffness)
+START = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
+PLANAR = js.Model(formulation="planar")
+
+
+def cantilever(qbar, strip=STRIP):
+    """The strip clamped at the origin along +x (width along +y), free at s = L, under the dead
+    load q = qbar B / L^3 per unit length along -z (in the bending plane)."""
+    L = float(strip.length)
+    q = qbar * float(strip.bending_stiffness) / L**3
+    return js.Scene(strip, START, None, distributed_load=[0.0, 0.0, -q])
+
+
+def tip(sol):
+    _, x, _ = sol.sample(3)
+    return np.asarray(x)[-1]
+
+
+def tip_angle(sol):
+    f = sol.fields(3)
+    t = np.asarray(f["tangent"])[-1]
+    return math.atan2(t[2], t[0])
+
+
+def test_small_load_gives_the_linear_cantilever():
+    """q L^3 / B = 1e-4: tip deflection q L^4 / (8 B) and tip rotation q L^3 / (6 B) to 1e-8
+    relative (the geometric nonlinearity is of relative order (q L^3 / B)^2 = 1e-8 smaller), the
+    start clamp's reactions balance the load: force q L up, moment q L^2 / 2 about the width
+    axis, and the total potential is minus the bending energy (Clapeyron)."""
+    qbar = 1e-4
+    sol = js.solve(cantilever(qbar))
+    assert sol.converged and sol.stats["formulation"] == "planar"
+    x = tip(sol)
+    np.testing.assert_allclose(x[2], -qbar / 8, rtol=1e-8)
+    np.testing.assert_allclose(tip_angle(sol), -qbar / 6, rtol=1e-8)
+    q = qbar * B
+    r = sol.reactions
+    np.testing.assert_allclose(np.asarray(r.start.force), [0, 0, q], rtol=0, atol=1e-8 * q)
+    np.testing.assert_allclose(np.asarray(r.start.moment), [0, -q / 2, 0], rtol=0, atol=1e-8 * q)
+    assert np.all(np.asarray(r.end.force) == 0) and np.all(np.asarray(r.end.moment) == 0)
+    np.testing.assert_allclose(float(sol.stats["potential"]), -float(sol.energy), rtol=1e-8)
+
+
+@pytest.mark.parametrize("qbar", [1.0, 10.0, 30.0])
+def test_large_deflection_matches_the_shooting_solution(qbar):
+    """Up to q L^3 / B = 30 (the tip hangs down by 0.87 L): tip position and total potential
+    agree with the shooting solution of B theta'' = q (L - s) cos theta to 1e-8, and the solve's
+    own error estimate says so."""
+    ref = loaded_cantilever(qbar)
+    sol = js.solve(cantilever(qbar))
+    assert sol.converged
+    x = tip(sol)
+    np.testing.assert_allclose([x[0], x[2]], ref.tip, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(tip_angle(sol), ref.tip_angle, rtol=1e-8)
+    np.testing.assert_allclose(float(sol.stats["potential"]) / B, ref.potential, rtol=1e-8)
+    assert float(sol.stats["energy_error_estimate"]) < 1e-8
+
+
+def test_the_full_model_gives_the_planar_cantilever():
+    """The Darboux formulation (unknowns kappa_n and d0, its load integrated along the frame)
+    finds the planar reduction's equilibrium at q L^3 / B = 30, and its reactions balance the load."""
+    qbar = 30.0
+    ref = loaded_cantilever(qbar)
+    sol = js.solve(cantilever(qbar), model=js.Model())
+    assert sol.converged and sol.stats["formulation"] == "darboux"
+    x = tip(sol)
+    np.testing.assert_allclose([x[0], x[2]], ref.tip, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(float(sol.stats["potential"]) / B, ref.potential, rtol=1e-8)
+    q = qbar * B
+    np.testing.assert_allclose(np.asarray(sol.reactions.start.force), [0, 0, q], rtol=0, atol=1e-8 * q)
+
+
+def _hanging(qbar):
+    """A strip hanging between two clamps 0.7 L apart at the same height, the start clamp's
+    tangent 45 degrees down and the end clamp's 45 degrees up (a U), under its load."""
+    q = qbar * B
+    c = 1 / math.sqrt(2)
+    return js.Scene(STRIP, js.Clamp([0, 0, 0], [c, 0, -c], [0, 1, 0]), js.Clamp([0.7, 0, 0], [c, 0, c], [0, 1, 0]),
+                    distributed_load=[0, 0, -q])
+
+
+def test_clamped_strip_under_load_balances_the_load():
+    """Between two clamps: the two clamps' forces carry the whole load q L (by symmetry half
+    each, vertically), the moments are opposite, and the load lowers the strip."""
+    qbar = 20.0
+    sol = js.solve(_hanging(qbar))
+    assert sol.converged and sol.stats["formulation"] == "planar"
+    q = qbar * B
+    f0, f1 = np.asarray(sol.reactions.start.force), np.asarray(sol.reactions.end.force)
+    # (The reactions are the forces the clamps exert on the strip.)
+    np.testing.assert_allclose(f0 + f1, [0, 0, q], rtol=0, atol=1e-9 * q)
+    np.testing.assert_allclose(f0[2], q / 2, rtol=1e-8)
+    m0, m1 = np.asarray(sol.reactions.start.moment), np.asarray(sol.reactions.end.moment)
+    np.testing.assert_allclose(m0[1], -m1[1], rtol=1e-8)
+    # The load lowers the strip's centre of mass (Simpson's rule on 201 samples); the work is the
+    # difference of the potential and the bending energy.
+    unloaded = js.solve(_hanging(0.0))
+    height = lambda sol: _simpson(np.asarray(sol.sample(201)[1])[:, 2])  # noqa: E731
+    assert height(sol) < height(unloaded) < 0
+    work = float(sol.energy) - float(sol.stats["potential"])
+    np.testing.assert_allclose(work, -q * height(sol), rtol=1e-8)
+
+
+def _simpson(y):
+    h = 1.0 / (len(y) - 1)
+    return h / 3 * (y[0] + y[-1] + 4 * y[1:-1:2].sum() + 2 * y[2:-1:2].sum())
+
+
+def test_the_full_model_gives_the_planar_strip_between_clamps():
+    """The Darboux formulation's load (integrated along its frame) against the planar
+    reduction's (a closed form in theta) between two clamps: the same potential and reactions."""
+    planar = js.solve(_hanging(20.0))
+    full = js.solve(_hanging(20.0), model=js.Model())
+    assert full.stats["formulation"] == "darboux"
+    np.testing.assert_allclose(float(full.stats["potential"]), float(planar.stats["potential"]), rtol=1e-9)
+    F = np.asarray(planar.reactions.start.force)
+    np.testing.assert_allclose(np.asarray(full.reactions.start.force), F, rtol=0, atol=1e-8 * np.abs(F).max())
+
+
+def test_derivative_in_the_load_matches_central_differences():
+    """d(tip deflection)/dq and d(potential)/dq through the equilibrium (implicit function
+    theorem) against central differences of converged solves, to 1e-6."""
+    qbar = 5.0
+
+    def outputs(q):
+        sc = js.Scene(STRIP, START, None, distributed_load=jnp.stack([0.0, 0.0, -q]))
+        sol = js.solve(sc, model=PLANAR)
+        _, x, _ = sol.sample(3)
+        return jnp.stack([x[-1, 2], sol.stats["potential"], sol.reactions.start.moment[1]])
+
+    q = qbar * B
+    J = np.asarray(jax.jacfwd(outputs)(jnp.asarray(q)))
+    h = 1e-4 * q
+    fd = (np.asarray(outputs(jnp.asarray(q + h))) - np.asarray(outputs(jnp.asarray(q - h)))) / (2 * h)
+    np.testing.assert_allclose(J, fd, rtol=1e-6)
+
+
+def test_vmap_over_load_equals_a_loop():
+    """jax.vmap of js.solve over load magnitudes equals a loop of solves."""
+    qs = jnp.asarray([1.0, 4.0, 9.0]) * B
+
+    def energy(q):
+        sc = js.Scene(STRIP, START, None, distributed_load=jnp.stack([0.0, 0.0, -q]))
+        return js.solve(sc, model=PLANAR).energy
+
+    batch = np.asarray(jax.vmap(energy)(qs))
+    loop = np.array([float(energy(q)) for q in qs])
+    np.testing.assert_allclose(batch, loop, rtol=1e-12)
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: js.Scene(STRIP, START, None, distributed_load=[0.0, float("nan"), 0.0]), "distributed_load must be finite"),
+    (lambda: js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0]), "distributed_load must have shape (3,)"),
+    (lambda: js.Scene(STRIP, START, None, end_force=[1.0, 0.0, 0.0]), "a free end (end=None) takes no end_force"),
+])
+def test_bad_load_input_is_refused_in_one_line(build, message):
+    with pytest.raises(js.InvalidSceneError) as info:
+        build()
+    assert message in str(info.value) and "\n" not in str(info.value)
