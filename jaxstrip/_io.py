@@ -1,6 +1,6 @@
 """Scene files (TOML) and result files (JSON).
 
-A scene file has three required tables and two optional ones::
+A scene file has three required tables and three optional ones::
 
     [strip]                      # the Strip fields
     length = 1.0
@@ -20,6 +20,10 @@ A scene file has three required tables and two optional ones::
     tangent = [0.70710678118654757, 0.0, 0.70710678118654757]
     width_direction = [0.0, 1.0, 0.0]
     force = [-1.0, 0.0, 0.0]     # optional: load control (Scene.end_force), the end slides along it
+    # (or only  free = true: a free end, Scene(end=None))
+
+    [loads]                      # optional
+    distributed = [0.0, 0.0, -0.3]   # Scene.distributed_load: force per unit length, world axes
 
     [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
     method = "newton"
@@ -57,13 +61,15 @@ MIN_SAMPLES = 101
 _STRIP_REQUIRED = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio")
 _STRIP_OPTIONAL = ("reference_curvature",)
 _CLAMP_KEYS = ("position", "tangent", "width_direction")
-_END_OPTIONAL = ("force",)  # Scene.end_force
+_END_OPTIONAL = ("force", "free")  # Scene.end_force; free = true: Scene(end=None)
+_LOAD_KEYS = ("distributed",)  # Scene.distributed_load
 _SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
 _MODEL_KEYS = ("width_term", "clamp_ruling")
 _TABLES = {
     "strip": _STRIP_REQUIRED + _STRIP_OPTIONAL,
     "start": _CLAMP_KEYS,
     "end": _CLAMP_KEYS + _END_OPTIONAL,
+    "loads": _LOAD_KEYS,
     "solver": _SOLVER_KEYS,
     "model": _MODEL_KEYS,
 }
@@ -192,12 +198,29 @@ def scene_from_dict(doc: dict):
     except InvalidSceneError as e:
         raise InvalidSceneError(f"[strip] {str(e).removeprefix('strip ')}") from None
     start = _clamp("start", doc["start"])
-    end = _clamp("end", doc["end"])
+    end_t = doc["end"]
+    free = end_t.get("free", False)
+    if not isinstance(free, bool):
+        raise InvalidSceneError(f"[end] free must be true or false, got {free!r}")
+    if free:
+        extra = [k for k in end_t if k != "free"]
+        if extra:
+            raise InvalidSceneError(f"[end] free = true is a free end and takes no {extra[0]!r}; "
+                                    "drop the clamp's keys or free = true")
+        end = None
+    else:
+        end = _clamp("end", {k: v for k, v in end_t.items() if k != "free"})
     force = None
-    if "force" in doc["end"]:
-        force = _vector("end", "force", doc["end"]["force"])
+    if "force" in end_t and not free:
+        force = _vector("end", "force", end_t["force"])
+    distributed = None
+    loads_t = doc.get("loads")
+    if loads_t is not None:
+        _check_keys("loads", loads_t, _LOAD_KEYS)
+        if "distributed" in loads_t:
+            distributed = _vector("loads", "distributed", loads_t["distributed"])
     try:
-        scene = Scene(strip, start, end, end_force=force)
+        scene = Scene(strip, start, end, end_force=force, distributed_load=distributed)
     except InvalidSceneError as e:
         raise InvalidSceneError(f"[end] {str(e).removeprefix('scene end_').removeprefix('scene ')}"
                                 if "end_force" in str(e) else str(e)) from None
@@ -307,10 +330,13 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
     doc = {
         "strip": {k: float(_host(getattr(strip, k))) for k in _STRIP_REQUIRED + _STRIP_OPTIONAL},
         "start": {k: _host(getattr(scene.start, k)).tolist() for k in _CLAMP_KEYS},
-        "end": {k: _host(getattr(scene.end, k)).tolist() for k in _CLAMP_KEYS},
+        "end": ({"free": True} if scene.end is None
+                else {k: _host(getattr(scene.end, k)).tolist() for k in _CLAMP_KEYS}),
     }
     if scene.end_force is not None:
         doc["end"]["force"] = _host(scene.end_force).tolist()
+    if scene.distributed_load is not None:
+        doc["loads"] = {"distributed": _host(scene.distributed_load).tolist()}
     solver = {}
     if "method" in options:
         solver["method"] = str(options["method"])

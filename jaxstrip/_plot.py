@@ -73,9 +73,12 @@ def _energy_scale(solution):
 
 
 def _clamp_frames(solution):
-    """[(position, tangent, width direction, normal)] for the two clamps, orthonormalised."""
+    """[(position, tangent, width direction, normal)] for the clamps (one for a free end),
+    orthonormalised."""
     out = []
     for c in (solution.scene.start, solution.scene.end):
+        if c is None:  # (a free end)
+            continue
         p = np.asarray(c.position, float)
         t = np.asarray(c.tangent, float)
         t = t / np.linalg.norm(t)
@@ -126,6 +129,18 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
                       label=lab if k == 0 else None, zorder=3)
             points.append((p + a * v)[None])
         ax.scatter(*p, color="k", s=12, depthshade=False, zorder=4)
+    q = solution.scene.distributed_load
+    if q is not None and np.linalg.norm(np.asarray(q, float)) > 0:
+        # The distributed load: arrows of one length (0.1 L) along q, ending on the centre line at
+        # nine points, the head at the strip (the load acts there).
+        u = np.asarray(q, float) / np.linalg.norm(np.asarray(q, float))
+        centre = X[:, X.shape[1] // 2]
+        at = centre[np.linspace(0, len(centre) - 1, 9).round().astype(int)]
+        tails = at - 0.1 * L * u
+        for i, (tail, head) in enumerate(zip(tails, at)):
+            ax.quiver(*tail, *(head - tail), color="tab:purple", linewidth=1.0, arrow_length_ratio=0.3, zorder=3,
+                      label=f"load {np.linalg.norm(np.asarray(q, float)):.3g} per length" if i == 0 else None)
+        points.append(tails)
     P = np.concatenate(points)
     lo, hi = P.min(0), P.max(0)
     pad = 0.05 * max(float(np.max(hi - lo)), 1e-12)
@@ -137,7 +152,7 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
-    ax.legend(loc="upper left", fontsize="small", title="clamp frames")
+    ax.legend(loc="upper left", fontsize="small", title="clamp frames and loads")
     ax.set_title(title, fontsize="medium")
     # The plotted geometry, for checks and post-processing: (n_length, n_width, 3) points.
     ax.jaxstrip_surface = X

@@ -38,7 +38,7 @@ __all__ = ["sweep", "SWEEP_FIELDS"]
 #: Scene fields ``sweep`` accepts as keywords: strip fields by name, clamp fields as
 #: ``start_position``, ``end_tangent``, ... (arrays with a leading batch axis).
 SWEEP_FIELDS = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature") + tuple(
-    f"{c}_{f}" for c in ("start", "end") for f in ("position", "tangent", "width_direction"))
+    f"{c}_{f}" for c in ("start", "end") for f in ("position", "tangent", "width_direction")) + ("distributed_load",)
 
 
 def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
@@ -60,6 +60,10 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
     clamps, clamp_axes = [], []
     for owner in ("start", "end"):
         c = getattr(scene, owner)
+        if c is None:  # (a free end)
+            clamps.append(None)
+            clamp_axes.append(None)
+            continue
         cl, ca = object.__new__(type(c)), object.__new__(type(c))
         for f in dataclasses.fields(c):
             object.__setattr__(cl, f.name, jnp.asarray(leaf(owner, f.name, getattr(c, f.name)), float))
@@ -67,8 +71,13 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
         clamps.append(cl)
         clamp_axes.append(ca)
     batched, in_axes = object.__new__(Scene), object.__new__(Scene)
-    for obj, vals in ((batched, (strip, *clamps)), (in_axes, (strip_axes, *clamp_axes))):
-        for name, v in zip(("strip", "start", "end"), vals):
+    q = scene.distributed_load
+    if "distributed_load" in fields:
+        q, q_axis = fields["distributed_load"], 0
+    else:
+        q, q_axis = (None if q is None else jnp.asarray(q, float)), None
+    for obj, vals in ((batched, (strip, *clamps, q)), (in_axes, (strip_axes, *clamp_axes, q_axis))):
+        for name, v in zip(("strip", "start", "end", "distributed_load"), vals):
             object.__setattr__(obj, name, v)
     return batched, in_axes
 
@@ -76,7 +85,8 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
 def _flatten(batched, in_axes):
     """(leaves, treedef, axes) of a batched scene: axes[i] is 0 where leaf i carries the batch."""
     leaves, tree = jax.tree_util.tree_flatten(batched)
-    return leaves, tree, jax.tree_util.tree_flatten(in_axes, is_leaf=lambda x: x is None)[0]
+    # (Against the batched scene's structure: a free end or an absent load is None in both.)
+    return leaves, tree, tree.flatten_up_to(in_axes)
 
 
 def _member(leaves, tree, axes, mapped):
@@ -232,8 +242,9 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
 
     Example: ``js.sweep(scene, width=np.linspace(0.02, 0.2, 64))``.  Keywords are the strip's
     field names (``width``, ``thickness``, ...) and ``start_position``, ``end_position``,
-    ``end_tangent``, ``end_width_direction`` etc. for the clamps, each an array whose leading axis
-    is the batch (all of one length).  Fields not named keep the scene's value.
+    ``end_tangent``, ``end_width_direction`` etc. for the clamps, and ``distributed_load`` (m, 3),
+    each an array whose leading axis is the batch (all of one length).  Fields not named keep the
+    scene's value.
 
     ``devices``: ``None`` (default) shards the batch over all local devices when there are
     several and the batch divides evenly among them (``jax.sharding``: each device solves its
@@ -306,8 +317,13 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     # (Width and material do not change planarity (is_planar does not read them): then the base
     # scene decides, without testing every member.)
     keeps_plane = set(arrays) <= {"width", "thickness", "youngs_modulus", "poisson_ratio"}
-    planar = model is None and all(plan(s, method, model=model, discretisation=discretisation, constraints=constraints).driver
-                 == "planar" for s in ([scene] if keeps_plane else members))
+    plans = [plan(s, method, model=model, discretisation=discretisation, constraints=constraints)
+             for s in ([scene] if keeps_plane else members)] if model is None else []
+    planar = model is None and all(p.driver == "planar" for p in plans)
+    if model is None and not planar and all(p.problem.formulation == "planar" for p in plans):
+        # Planar members that the reduction's own solver does not take (loads, a free end): the
+        # general driver on the planar reduction, as js.solve runs them.
+        model = Model(formulation="planar")
     model = model or Model()
     disc = discretisation or Discretisation()
     devs = list(devices) if devices is not None else jax.local_devices()
@@ -337,9 +353,15 @@ def _validate_members(scene: Scene, arrays: dict, m: int) -> list[Scene]:
             clamps = []
             for owner in ("start", "end"):
                 c = getattr(scene, owner)
+                if c is None:  # (a free end)
+                    if any(k.startswith(f"{owner}_") for k in arrays):
+                        raise InvalidSceneError(f"the scene's {owner} is free (None): there is no clamp pose to sweep")
+                    clamps.append(None)
+                    continue
                 cv = {f.name: arrays.get(f"{owner}_{f.name}", [getattr(c, f.name)] * m)[i] for f in dataclasses.fields(c)}
                 clamps.append(Clamp(**{k: np.asarray(v, float) for k, v in cv.items()}))
-            members.append(Scene(strip, *clamps))
+            q = arrays["distributed_load"][i] if "distributed_load" in arrays else scene.distributed_load
+            members.append(Scene(strip, *clamps, distributed_load=q))
         except InvalidSceneError as e:
             raise InvalidSceneError(f"sweep member {i}: {e}") from None
     return members

@@ -173,3 +173,31 @@ def test_bad_load_input_is_refused_in_one_line(build, message):
     with pytest.raises(js.InvalidSceneError) as info:
         build()
     assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_sweep_over_the_load_equals_a_loop():
+    """js.sweep over distributed_load (planar members with a free end: the planar reduction, one
+    compiled batch) equals a loop of js.solve."""
+    qs = np.array([[0, 0, -1.0], [0, 0, -5.0], [0, 0, -30.0]]) * B
+    sol = js.sweep(cantilever(1.0), distributed_load=qs)
+    assert np.all(np.asarray(sol.converged)) and sol.stats["formulation"] == "planar"
+    for i, q in enumerate(qs):
+        one = js.solve(js.Scene(STRIP, START, None, distributed_load=q))
+        np.testing.assert_allclose(float(sol[i].energy), float(one.energy), rtol=1e-12)
+        np.testing.assert_allclose(float(sol[i].stats["potential"]), float(one.stats["potential"]), rtol=1e-12)
+
+
+def test_scene_file_round_trip_with_a_free_end_and_a_load(tmp_path):
+    """[end] free = true and [loads] distributed = [...] are read and written back; the clamp's
+    keys beside free = true are refused in one line."""
+    scene = cantilever(3.0)
+    path = tmp_path / "cantilever.toml"
+    js.save_scene(scene, path)
+    back, _ = js.load_scene(path)
+    assert back.end is None
+    np.testing.assert_array_equal(np.asarray(back.distributed_load), np.asarray(scene.distributed_load))
+    text = path.read_text().replace("free = true", "free = true\nposition = [1.0, 0.0, 0.0]")
+    path.write_text(text)
+    with pytest.raises(js.InvalidSceneError, match="free = true is a free end") as info:
+        js.load_scene(path)
+    assert "\n" not in str(info.value)
