@@ -12,7 +12,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, fsolve
 
-__all__ = ["Elastica", "clamped_elastica", "elastica_second_variation", "Cantilever", "loaded_cantilever"]
+__all__ = ["Elastica", "clamped_elastica", "elastica_second_variation", "Cantilever", "loaded_cantilever",
+           "lateral_buckling_load"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,3 +146,23 @@ def loaded_cantilever(load: float) -> Cantilever:
     y = run(k0)
     return Cantilever(load=q, tip=np.array([y[2], y[3]]), tip_angle=float(y[0]), potential=float(y[4] + q * y[5]),
                       root_curvature=float(k0))
+
+
+def lateral_buckling_load() -> float:
+    """The lateral-torsional buckling load of a cantilever rod under a uniform dead load through
+    its centre line, q_c L^3 / sqrt(EI GJ), from the linearised Kirchhoff equations: the twist
+    angle obeys GJ phi'' + (M(s)^2 / EI) phi = 0 with the bending moment M = q (L - s)^2 / 2,
+    phi(0) = 0 (clamped) and phi'(L) = 0 (free).  With k = q^2 L^6 / (4 EI GJ) this is
+    phi'' + k (1 - s)^4 phi = 0; the smallest k with phi'(1) = 0 is found by shooting
+    (DOP853, rtol 1e-13) and bracketing, and q_c L^3 / sqrt(EI GJ) = 2 sqrt(k) (Timoshenko &
+    Gere's 12.85)."""
+
+    def end_slope(k):
+        r = solve_ivp(lambda s, y: [y[1], -k * (1.0 - s) ** 4 * y[0]], (0.0, 1.0), [0.0, 1.0], method="DOP853",
+                      rtol=1e-13, atol=1e-15)
+        return r.y[1, -1]
+
+    ks = np.linspace(1.0, 100.0, 100)
+    v = [end_slope(k) for k in ks]
+    i = next(j for j in range(len(ks) - 1) if v[j] * v[j + 1] < 0)
+    return 2.0 * np.sqrt(brentq(end_slope, ks[i], ks[i + 1], xtol=1e-14, rtol=1e-15))

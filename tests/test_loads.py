@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxstrip as js
-from jaxstrip.reference import loaded_cantilever
+from jaxstrip.reference import lateral_buckling_load, loaded_cantilever
 
 STRIP = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
 B = float(STRIP.bending_stiffness)
@@ -72,6 +72,7 @@ def test_large_deflection_matches_the_shooting_solution(qbar):
     assert float(sol.stats["energy_error_estimate"]) < 1e-8
 
 
+@pytest.mark.slow  # (the Darboux formulation with a free end: its own compilation; the clamped case below runs by default)
 def test_the_full_model_gives_the_planar_cantilever():
     """The Darboux formulation (unknowns kappa_n and d0, its load integrated along the frame)
     finds the planar reduction's equilibrium at q L^3 / B = 30, and its reactions balance the load."""
@@ -201,3 +202,27 @@ def test_scene_file_round_trip_with_a_free_end_and_a_load(tmp_path):
     with pytest.raises(js.InvalidSceneError, match="free = true is a free end") as info:
         js.load_scene(path)
     assert "\n" not in str(info.value)
+
+
+def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
+    """The cantilever ribbon standing on its edge (width direction vertical, the load along it)
+    stays exactly straight (it cannot bend in its own plane) and loses stability sideways where
+    the stability eigenvalue of the straight state crosses zero.  The regularised ribbon model's
+    second variation at k = t = 0 is the Kirchhoff rod's for any stretching parameter
+    (``_ribbon_energy``: EI = (1 - nu^2) B, GJ = 2 (1 - nu) B), so it buckles at the rod's load
+    q_c L^3 = 12.8538 sqrt(EI GJ) (``reference.lateral_buckling_load``, shooting on the
+    linearised Kirchhoff equations): found within 0.2 % by interpolating the eigenvalue between
+    0.99 q_c and 1.01 q_c, with the straight state stable below and unstable above."""
+    nu = float(STRIP.poisson_ratio)
+    qc = lateral_buckling_load() * math.sqrt((1 - nu**2) * 2 * (1 - nu))  # in units B / L^3
+    on_edge = js.Clamp([0, 0, 0], [1, 0, 0], [0, 0, 1])
+    eig = {}
+    for f in (0.99, 1.01):
+        sol = js.solve(js.Scene(STRIP, on_edge, None, distributed_load=[0, 0, -f * qc * B]),
+                       model=js.Model(formulation="ribbon"))
+        x = np.asarray(sol.sample(11)[1])
+        assert np.max(np.abs(x[:, 1:])) < 1e-12  # straight
+        eig[f] = float(sol.stats["stability_eigenvalue"])
+        assert bool(sol.stats["stable"]) == (f < 1)
+    crossing = 0.99 + 0.02 * eig[0.99] / (eig[0.99] - eig[1.01])
+    assert abs(crossing - 1.0) < 2e-3, crossing
