@@ -108,7 +108,8 @@ def intrinsic_ipopt_nlp(problem, constraints: str, hessian, reverse: bool):
             "construction); use constraints='exact', or Model(formulation='local') for the paper's penalties")
 
     def f(z, data, mu):
-        return jnp.where(problem.regular(z, data), problem.energy(z, data), jnp.inf)
+        # (The total potential: the bending energy less the work of the loads along the strip.)
+        return jnp.where(problem.regular(z, data), problem.energy(z, data) + problem.load_potential(z, data), jnp.inf)
 
     return f, problem.constraints, hessian, reverse
 

@@ -105,32 +105,45 @@ def _shape_jump(a: Solution, b: Solution, n=101):
     return float(np.max(np.linalg.norm(xa - xb, axis=1))) / L
 
 
-def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = True,
+def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution | None = None, snap: bool = True,
          model: Model | None = None, discretisation: Discretisation | None = None, tol=1e-10,
          progress=None) -> Path:
-    """Follow the end clamp through ``end_poses`` (a sequence of Clamps) from ``scene``.
+    """Follow the end clamp through ``end_poses`` (a sequence of Clamps) from ``scene``, or the
+    distributed load through ``distributed_loads`` (a sequence of 3-vectors, force per unit
+    length: a loading path); one of the two.
 
-    The first pose is solved from ``init`` (or from the default start); every later one from the
-    previous equilibrium.  ``progress``: optional callable ``progress(i, n)`` after each pose (the
-    CLI draws a progress bar with it).  Returns a ``Path``; never raises for a failed pose (its
-    entry is None and an event says why).
+    The first step is solved from ``init`` (or from the default start); every later one from the
+    previous equilibrium.  Where the stability eigenvalue changes sign between two converged
+    steps (a bifurcation, or a fold passed on an unstable branch), a "stability change" event
+    says so with the interpolated crossing.  ``progress``: optional callable ``progress(i, n)``
+    after each step (the CLI draws a progress bar with it).  Returns a ``Path``; never raises for
+    a failed step (its entry is None and an event says why).
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
-    poses = list(end_poses)
-    if not poses:
-        raise InvalidSceneError("path needs at least one end pose")
-    for i, p in enumerate(poses):
-        if not isinstance(p, Clamp):
-            raise TypeError(f"end pose {i} must be a jaxstrip.Clamp, got {type(p).__name__}")
+    if (end_poses is None) == (distributed_loads is None):
+        raise InvalidSceneError("path follows either end_poses or distributed_loads; give one of the two")
+    if end_poses is not None:
+        poses = list(end_poses)
+        if not poses:
+            raise InvalidSceneError("path needs at least one end pose")
+        for i, p in enumerate(poses):
+            if not isinstance(p, Clamp):
+                raise TypeError(f"end pose {i} must be a jaxstrip.Clamp, got {type(p).__name__}")
+        what, change = "end pose", lambda p: dict(end=p)  # noqa: E731  (keeps end_force: load control)
+    else:
+        poses = list(distributed_loads)
+        if not poses:
+            raise InvalidSceneError("path needs at least one distributed load")
+        what, change = "distributed load", lambda q: dict(distributed_load=q)  # noqa: E731
     kw = dict(model=model, discretisation=discretisation, tol=tol, throw=False)
     scenes, sols, energy, stab, events = [], [], [], [], []
     prev = init
     for i, pose in enumerate(poses):
         try:
-            sc = dataclasses.replace(scene, end=pose)  # keeps end_force (load control)
+            sc = dataclasses.replace(scene, **change(pose))
         except InvalidSceneError as e:
-            raise InvalidSceneError(f"end pose {i}: {e}") from None
+            raise InvalidSceneError(f"{what} {i}: {e}") from None
         scenes.append(sc)
         sol = solve(sc, init=prev, **kw)
         if not sol.converged and prev is not None:
@@ -159,11 +172,14 @@ def path(scene: Scene, end_poses, *, init: Solution | None = None, snap: bool = 
                     sol = fresh
         if sol.converged:
             if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
+                a, b = stability_measure(prev), stability_measure(sol)
+                at = (f"; it crosses zero near step {i - 1 + a / (a - b):.3f} (linear interpolation)"
+                      if i > 0 and a * b < 0 else "")
                 events.append(PathEvent(i, "stability change", (
                     f"the equilibrium is {'stable' if bool(sol.stats['stable']) else 'not stable'} at "
-                    f"pose {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "
-                    f"{'the start (init)' if i == 0 else f'pose {i - 1}'} (stability eigenvalue {stability_measure(prev):.3g} -> "
-                    f"{stability_measure(sol):.3g} B/L)")))
+                    f"step {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "
+                    f"{'the start (init)' if i == 0 else f'step {i - 1}'} (stability eigenvalue {a:.3g} -> "
+                    f"{b:.3g} B/L{at})")))
             sols.append(sol)
             energy.append(float(np.asarray(sol.energy)))
             stab.append(stability_measure(sol))

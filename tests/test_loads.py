@@ -215,14 +215,28 @@ def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
     0.99 q_c and 1.01 q_c, with the straight state stable below and unstable above."""
     nu = float(STRIP.poisson_ratio)
     qc = lateral_buckling_load() * math.sqrt((1 - nu**2) * 2 * (1 - nu))  # in units B / L^3
-    on_edge = js.Clamp([0, 0, 0], [1, 0, 0], [0, 0, 1])
-    eig = {}
-    for f in (0.99, 1.01):
-        sol = js.solve(js.Scene(STRIP, on_edge, None, distributed_load=[0, 0, -f * qc * B]),
-                       model=js.Model(formulation="ribbon"))
+    on_edge = js.Scene(STRIP, js.Clamp([0, 0, 0], [1, 0, 0], [0, 0, 1]), None, distributed_load=[0, 0, -0.5 * qc * B])
+    loads = [[0, 0, -f * qc * B] for f in (0.99, 1.01)]
+    p = js.path(on_edge, distributed_loads=loads, model=js.Model(formulation="ribbon"))
+    assert p.completed
+    for sol, f in zip(p.solutions, (0.99, 1.01)):
         x = np.asarray(sol.sample(11)[1])
         assert np.max(np.abs(x[:, 1:])) < 1e-12  # straight
-        eig[f] = float(sol.stats["stability_eigenvalue"])
         assert bool(sol.stats["stable"]) == (f < 1)
-    crossing = 0.99 + 0.02 * eig[0.99] / (eig[0.99] - eig[1.01])
+    assert [(e.index, e.kind) for e in p.events] == [(1, "stability change")], p.events
+    a, b = p.stability
+    crossing = 0.99 + 0.02 * a / (a - b)
     assert abs(crossing - 1.0) < 2e-3, crossing
+    assert "crosses zero near step" in p.events[0].message
+
+
+def test_ipopt_cross_check_under_load():
+    """IPOPT on the same formulation (the total potential as its objective, the end conditions
+    as its constraints; none for a free end) finds Newton's equilibria under load."""
+    pytest.importorskip("cyipopt")
+    for scene in (cantilever(30.0), _hanging(20.0)):
+        newton = js.solve(scene)
+        ipopt = js.solve(scene, method="ipopt")
+        assert ipopt.converged and ipopt.stats["formulation"] == newton.stats["formulation"] == "planar"
+        np.testing.assert_allclose(float(ipopt.stats["potential"]), float(newton.stats["potential"]), rtol=1e-8)
+        np.testing.assert_allclose(float(ipopt.energy), float(newton.energy), rtol=1e-8)
