@@ -231,12 +231,13 @@ def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
 
 
 def test_ipopt_cross_check_under_load():
-    """IPOPT on the same formulation (the total potential as its objective, the end conditions
-    as its constraints; none for a free end) finds Newton's equilibria under load."""
+    """IPOPT (the total potential as its objective, the end conditions as its constraints, none
+    for a free end; on the Darboux formulation, where Newton's default is the planar reduction)
+    finds Newton's equilibria under load."""
     pytest.importorskip("cyipopt")
     for scene in (cantilever(30.0), _hanging(20.0)):
         newton = js.solve(scene)
         ipopt = js.solve(scene, method="ipopt")
-        assert ipopt.converged and ipopt.stats["formulation"] == newton.stats["formulation"] == "planar"
+        assert ipopt.converged and newton.stats["formulation"] == "planar"
         np.testing.assert_allclose(float(ipopt.stats["potential"]), float(newton.stats["potential"]), rtol=1e-8)
         np.testing.assert_allclose(float(ipopt.energy), float(newton.energy), rtol=1e-8)
