@@ -750,8 +750,18 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     """Clamp poses at homotopy parameter h: positions linearly, frames along the geodesic
     R(h) = exp(h log(R_b R_a^T)) R_a; the end force, the width and the reference curvature
     linearly.  At h >= 1 exactly b: the last stage
-    solves for the requested poses, not for their rounded interpolation."""
+    solves for the requested poses, not for their rounded interpolation.
 
+    Where the distributed load changes (the default start ramps it from zero), the load comes
+    first: it is ramped over h in [0, 1/2] with the clamps at a's poses, and the clamps move over
+    [1/2, 1] under the full load, so that the strip sags along its load before the clamps buckle
+    it (an arch pushed up by the start's shape and loaded afterwards can snap through, or stay on
+    the branch bent against its weight)."""
+    h_load = h
+    if a.q is not None and b.q is not None:
+        loads_first = jnp.any(a.q != b.q)
+        h_load = jnp.where(loads_first, jnp.minimum(1.0, 2.0 * h), h)
+        h = jnp.where(loads_first, jnp.maximum(0.0, 2.0 * h - 1.0), h)
     p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
     p1, t1, e1 = interpolate_pose(a.p1, a.t1, a.e1, b.p1, b.t1, b.e1, h)
     # The end force (load control) linearly; its line's direction is the target's throughout.
@@ -764,7 +774,7 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     # (The ribbon's stretching parameter with the width; the Poisson ratio is the target's.)
     lam = b.stretching if a.stretching is None or b.stretching is None else a.stretching + h * (b.stretching - a.stretching)
     # (The distributed load linearly, from zero at the default start.)
-    q = b.q if a.q is None or b.q is None else (1 - h) * a.q + h * b.q
+    q = b.q if a.q is None or b.q is None else (1 - h_load) * a.q + h_load * b.q
     d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q)
     return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 

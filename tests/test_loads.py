@@ -230,12 +230,13 @@ def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
     assert "crosses zero near step" in p.events[0].message
 
 
-def test_ipopt_cross_check_under_load():
+@pytest.mark.parametrize("which", ["cantilever", pytest.param("hanging", marks=pytest.mark.slow)])
+def test_ipopt_cross_check_under_load(which):
     """IPOPT (the total potential as its objective, the end conditions as its constraints, none
     for a free end; on the Darboux formulation, where Newton's default is the planar reduction)
     finds Newton's equilibria under load."""
     pytest.importorskip("cyipopt")
-    for scene in (cantilever(30.0), _hanging(20.0)):
+    for scene in [cantilever(30.0) if which == "cantilever" else _hanging(20.0)]:
         newton = js.solve(scene)
         ipopt = js.solve(scene, method="ipopt")
         assert ipopt.converged and newton.stats["formulation"] == "planar"
