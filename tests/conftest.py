@@ -47,6 +47,7 @@ LONGEST_FIRST = (
     "test_sweep_path",  # 110
     "test_implicit",  # 96
     "test_resolution",  # 70
+    "test_loads",  # 90
     "test_ribbon_energy",  # 55
     "test_cli_workbench",  # 46
     "planar_branches",  # 43 (test_stability, test_snap_through: the same elastica branches)

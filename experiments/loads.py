@@ -1,0 +1,254 @@
+"""Loads along the strip: the cantilever under its weight against independent references, the
+lateral-torsional buckling of a ribbon on its edge, and a flat cable hanging between two
+connectors (the tutorial's figure).
+
+    python experiments/loads.py [OUT_DIR]        (default: docs)
+
+Writes OUT_DIR/loads.md (the page, with the tables below) and OUT_DIR/figures/hanging_cable.png.
+
+References, each computed without the solver:
+* small loads: the linear cantilever, tip deflection q L^4 / (8 B) and rotation q L^3 / (6 B);
+* large deflection: ``reference.loaded_cantilever``, shooting on B theta'' = q (L - s) cos theta
+  with theta(0) = 0, theta'(L) = 0 (DOP853, rtol 1e-13);
+* lateral-torsional buckling: ``reference.lateral_buckling_load``, the linearised Kirchhoff rod
+  (shooting on GJ phi'' + M^2 / EI phi = 0), q_c L^3 = 12.8538 sqrt(EI GJ);
+* IPOPT on the Darboux formulation for the Newton solve of the planar reduction.
+Times are medians of 5 solves from the default start with the program compiled, on this machine
+(2 cores, shared).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+import jaxstrip as js  # noqa: E402
+from jaxstrip._io import _atomic_write_text  # noqa: E402
+from jaxstrip.reference import lateral_buckling_load, loaded_cantilever  # noqa: E402
+
+STRIP = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+B = float(STRIP.bending_stiffness)
+START = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
+
+
+def cantilever(qbar, model=None):
+    return js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B])
+
+
+def _median_time(f, runs=5):
+    out = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        jax.block_until_ready(f().energy)
+        out.append(time.perf_counter() - t)
+    return statistics.median(out)
+
+
+def _tip(sol):
+    x = np.asarray(sol.sample(3)[1])[-1]
+    t = np.asarray(sol.fields(3)["tangent"])[-1]
+    return x, math.atan2(t[2], t[0])
+
+
+def cantilever_table():
+    rows = ["| q L³/B | model | tip x error / L | tip z error / L | tip angle error (rad) | potential rel. error | "
+            "energy estimate | solve (ms, compiled) |", "|---|---|---|---|---|---|---|---|"]
+    for qbar in (1e-4, 1.0, 3.0, 10.0, 30.0):
+        ref = loaded_cantilever(qbar)
+        for model in (None, js.Model()):
+            if model is not None and qbar not in (1e-4, 30.0):
+                continue
+            sol = js.solve(cantilever(qbar), model=model)
+            x, angle = _tip(sol)
+            ms = 1e3 * _median_time(lambda: js.solve(cantilever(qbar), model=model))
+            pot = float(sol.stats["potential"]) / B
+            rows.append(f"| {qbar:g} | {sol.stats['formulation']} | {abs(x[0] - ref.tip[0]):.1e} | "
+                        f"{abs(x[2] - ref.tip[1]):.1e} | {abs(angle - ref.tip_angle):.1e} | "
+                        f"{abs(pot - ref.potential) / abs(ref.potential):.1e} | "
+                        f"{float(sol.stats['energy_error_estimate']):.1e} | {ms:.1f} |")
+    qbar = 1e-4
+    sol = js.solve(cantilever(qbar))
+    x, angle = _tip(sol)
+    linear = (f"Against the linear cantilever at q L³/B = 1e-4: tip deflection relative error "
+              f"{abs(x[2] + qbar / 8) / (qbar / 8):.1e}, tip rotation {abs(angle + qbar / 6) / (qbar / 6):.1e} "
+              f"(at this load the geometric nonlinearity changes both by about 1e-9).")
+    return rows, linear
+
+
+def ipopt_row():
+    scene = cantilever(30.0)
+    newton = js.solve(scene)
+    ipopt = js.solve(scene, method="ipopt")
+    a, b = float(newton.stats["potential"]), float(ipopt.stats["potential"])
+    return (f"IPOPT (Darboux formulation, total potential as objective) at q L³/B = 30: {ipopt.reason}; "
+            f"potential differs from Newton's (planar reduction) by {abs(a - b) / abs(a):.1e} relative.")
+
+
+def buckling():
+    nu = float(STRIP.poisson_ratio)
+    k = lateral_buckling_load()
+    qc = k * math.sqrt((1 - nu**2) * 2 * (1 - nu))
+    scene = js.Scene(STRIP, js.Clamp([0, 0, 0], [1, 0, 0], [0, 0, 1]), None, distributed_load=[0, 0, -qc * B])
+    fs = (0.96, 0.98, 0.99, 1.01, 1.02, 1.04)
+    p = js.path(scene, distributed_loads=[[0, 0, -f * qc * B] for f in fs], model=js.Model(formulation="ribbon"))
+    rows = ["| q / q_c | stable | stability eigenvalue (B/L) | largest lateral displacement / L |", "|---|---|---|---|"]
+    for f, sol in zip(fs, p.solutions):
+        x = np.asarray(sol.sample(21)[1])
+        rows.append(f"| {f:g} | {bool(sol.stats['stable'])} | {float(sol.stats['stability_eigenvalue']):+.5f} | "
+                    f"{np.max(np.abs(x[:, 1])):.1e} |")
+    i = next(j for j in range(len(fs) - 1) if p.stability[j] * p.stability[j + 1] < 0)
+    a, b = p.stability[i], p.stability[i + 1]
+    crossing = fs[i] + (fs[i + 1] - fs[i]) * a / (a - b)
+    text = (f"Reference (linearised Kirchhoff rod, shooting): q_c L³ / sqrt(EI GJ) = {k:.6f}; with the ribbon "
+            f"model's EI = (1 - ν²) B and GJ = 2 (1 - ν) B this is q_c L³/B = {qc:.5f}.  The stability eigenvalue "
+            f"crosses zero at q = {crossing:.5f} q_c (relative error {abs(crossing - 1):.1e}); the path reports "
+            f"{[e.kind for e in p.events]}.")
+    return rows, text
+
+
+def hanging_cable(out_dir):
+    """A flexible flat cable (PET/copper laminate) 0.3 m long, 20 mm wide, 0.2 mm thick,
+    E = 5 GPa, nu = 0.35, density 3000 kg/m^3, between two connectors 0.2 m apart at the same
+    height, leaving the first 45 degrees down and entering the second 45 degrees up."""
+    L, b, h, rho, g = 0.3, 0.02, 2e-4, 3000.0, 9.81
+    strip = js.Strip(length=L, width=b, thickness=h, youngs_modulus=5e9, poisson_ratio=0.35)
+    c = 1 / math.sqrt(2)
+    weight = rho * g * h * b
+    start = js.Clamp([0, 0, 0], [c, 0, -c], [0, 1, 0])
+    end = js.Clamp([0.2, 0, 0], [c, 0, c], [0, 1, 0])
+    rows = ["| load | converged | bending energy (mJ) | total potential (mJ) | centre of mass height (mm) | "
+            "start clamp force (N) | start clamp moment (N mm) | largest bending stress (MPa) |",
+            "|---|---|---|---|---|---|---|---|"]
+    sols = {}
+    for name, q in (("none", 0.0), ("own weight", weight), ("5 x own weight", 5 * weight)):
+        sol = js.solve(js.Scene(strip, start, end, distributed_load=[0, 0, -q]))
+        sols[name] = sol
+        x = np.asarray(sol.sample(201)[1])
+        f0, m0 = np.asarray(sol.reactions.start.force), np.asarray(sol.reactions.start.moment)
+        stress = float(np.max(np.asarray(sol.fields(201)["bending_stress"])))
+        z = x[:, 2]
+        height = (z[0] + z[-1] + 4 * z[1:-1:2].sum() + 2 * z[2:-1:2].sum()) / (3 * (len(z) - 1))  # Simpson
+        rows.append(f"| {name} ({q:.3g} N/m) | {sol.converged} | {1e3 * float(sol.energy):.4f} | "
+                    f"{1e3 * float(sol.stats['potential']):.4f} | {1e3 * height:.3f} | "
+                    f"({f0[0]:+.4f}, {f0[1]:+.4f}, {f0[2]:+.4f}) | {1e3 * m0[1]:+.3f} | {stress / 1e6:.2f} |")
+    fig_path = os.path.join(out_dir, "figures", "hanging_cable.png")
+    js.plot_solution(sols["5 x own weight"], fig_path)
+    qbar = weight * L**3 / float(strip.bending_stiffness)
+    return rows, qbar
+
+
+def main(out_dir="docs"):
+    os.makedirs(os.path.join(out_dir, "figures"), exist_ok=True)
+    t0 = time.time()
+    cant, linear = cantilever_table()
+    ltb_rows, ltb = buckling()
+    cable, qbar = hanging_cable(out_dir)
+    ipopt = ipopt_row()
+    page = f"""# Loads: gravity and free ends
+
+*Generated by `python experiments/loads.py` ({time.time() - t0:.0f} s on this machine); every number
+on this page comes from that script.*
+
+A scene carries a uniform dead load per unit length along the whole strip,
+`js.Scene(strip, start, end, distributed_load=[qx, qy, qz])` (world axes, N/m for SI input; its
+weight is ρ g h b downwards), and its end may be free: `end=None` makes a cantilever.  The
+equilibrium is then a stationary point of the total potential
+
+    Π = E_bending − ∫₀ᴸ q · (γ(s) − start.position) ds,
+
+reported as `sol.stats["potential"]`; `sol.energy` stays the bending energy.  The load is an
+array like every other scene field: solves are differentiable in it (`jax.grad`, `jax.jacfwd`),
+vmap over it and sweep it (`js.sweep(scene, distributed_load=...)`), and `js.path(scene,
+distributed_loads=[...])` follows a loading path and reports where the stability eigenvalue
+changes sign.  In a scene file:
+
+```toml
+[end]
+free = true                  # a cantilever (or the end clamp's position, tangent, width_direction)
+
+[loads]
+distributed = [0.0, 0.0, -0.1177]   # N/m, world axes
+```
+
+## A flat cable hanging between two connectors
+
+![A flat cable under five times its weight](figures/hanging_cable.png)
+
+A flexible flat cable, 0.3 m × 20 mm × 0.2 mm, E = 5 GPa, ν = 0.35, 3000 kg/m³ (its weight
+ρ g h b = 0.118 N/m, q L³/B = {qbar:.1f}), between two connectors 0.2 m apart at the same height, the
+first pointing 45° down and the second 45° up.  The default solve (the planar reduction: the load
+lies in the bending plane) with its resolution check:
+
+{chr(10).join(cable)}
+
+The reactions are the forces and moments the clamps exert on the cable; the two vertical
+forces carry its weight.  The load lowers the centre of mass while the U's bottom rises slightly:
+the inextensible sides bulge outwards.
+
+```python
+import math, jaxstrip as js
+strip = js.Strip(length=0.3, width=0.02, thickness=2e-4, youngs_modulus=5e9, poisson_ratio=0.35)
+c = 1 / math.sqrt(2)
+weight = 3000 * 9.81 * 2e-4 * 0.02                      # rho g h b, N/m
+scene = js.Scene(strip, js.Clamp([0, 0, 0], [c, 0, -c], [0, 1, 0]),
+                 js.Clamp([0.2, 0, 0], [c, 0, c], [0, 1, 0]), distributed_load=[0, 0, -weight])
+sol = js.solve(scene)
+print(sol.stats["potential"], sol.reactions.start.force)
+```
+
+The default start ramps the load first, with the clamps at the start state's poses, and then moves
+the clamps: the strip sags along its load before the clamps buckle it.  A scene with two
+horizontal connectors at the same height has two stable equilibria under a moderate load, arched
+up and sagging; the continuation from the default start can reach the arched one.  Choosing the
+branch is not yet an option (see docs/choosing.md, Limitations).
+
+## The cantilever under its weight
+
+The strip (L = 1, b = 0.03, h = 1e-3, E = 1e9, ν = 0.3) clamped at the origin along +x with its
+width along +y, free at s = L, under a load along −z.  Errors against the shooting solution of
+B θ'' = q (L − s) cos θ, θ(0) = 0, θ'(L) = 0; the planar reduction is the default, the Darboux
+formulation (`model=js.Model()`) integrates its load along the frame:
+
+{chr(10).join(cant)}
+
+{linear}
+
+{ipopt}
+
+## Lateral–torsional buckling of a ribbon on its edge
+
+The same cantilever turned on its edge (width direction +z, the load along it).  It cannot bend in
+its own plane (the geodesic curvature is held at zero), so it stays exactly straight until it
+buckles sideways.  Followed with `js.path(..., distributed_loads=...)` in the regularised ribbon
+model (`Model(formulation="ribbon")`), whose second variation at the straight state is that of
+the Kirchhoff rod with EI = (1 − ν²) B and GJ = 2 (1 − ν) B for any width and thickness:
+
+{chr(10).join(ltb_rows)}
+
+{ltb}
+
+The developable model cannot show this instability: in its unknowns (κ_n, d₀) the twist
+τ_g = −d₀ κ_n of a flat strip is of second order, so the straight state's second variation has no
+twisting mode, and its Sadowsky buckling load (q_c L³/B = 21.4907, Audoly & Neukirch 2021) is not
+found from the stability eigenvalue.
+
+## What is not there yet
+
+Point forces and moments at interior arc lengths, and clips (interior clamps), need knots at
+their arc lengths (the curvature's derivative jumps there) and are not implemented.
+"""
+    _atomic_write_text(os.path.join(out_dir, "loads.md"), page)
+    print(page)
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
