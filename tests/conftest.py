@@ -21,17 +21,6 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 # OpenBLAS's default threads, 4 to 5 s with one).  Only the order of BLAS's partial sums can change.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-# The suite compiles about 130 programs and is bound by XLA's compile time.  It compiles them with
-# XLA:CPU's backend optimisation level 0 (XLA_FLAGS, read when jax loads XLA; inherited by the
-# CLI subprocesses the tests start): about half the compile time of XLA's default (the spatial
-# example's solve: 6.4 s against 12.2 s) and three times the run time (127 ms against 38 ms), with
-# the same numbers (float64 code generation without fast math either way: the spatial example's
-# energy agrees to every digit).  JAXSTRIP_TEST_OPTIMIZED=1 tests with XLA's default level.
-if os.environ.get("JAXSTRIP_TEST_OPTIMIZED", "") != "1":
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS", ""),
-                                                     "--xla_backend_optimization_level=0",
-                                                     "--xla_llvm_disable_expensive_passes=true"]))
-
 import jax  # noqa: E402  (after the environment above, which jax reads when imported)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
