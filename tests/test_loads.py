@@ -123,6 +123,8 @@ def _simpson(y):
     return h / 3 * (y[0] + y[-1] + 4 * y[1:-1:2].sum() + 2 * y[2:-1:2].sum())
 
 
+@pytest.mark.slow  # (the Darboux formulation's loaded program: a compilation of about a minute; the ribbon model's
+# buckling test below runs the same load code by default)
 def test_the_full_model_gives_the_planar_strip_between_clamps():
     """The Darboux formulation's load (integrated along its frame) against the planar
     reduction's (a closed form in theta) between two clamps: the same potential and reactions."""
@@ -232,13 +234,14 @@ def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
 
 @pytest.mark.parametrize("which", ["cantilever", pytest.param("hanging", marks=pytest.mark.slow)])
 def test_ipopt_cross_check_under_load(which):
-    """IPOPT (the total potential as its objective, the end conditions as its constraints, none
-    for a free end; on the Darboux formulation, where Newton's default is the planar reduction)
-    finds Newton's equilibria under load."""
+    """IPOPT on the same formulation (the total potential as its objective, the end conditions as
+    its constraints, none for a free end) finds Newton's equilibria under load; the slow set runs
+    it on the Darboux formulation too."""
     pytest.importorskip("cyipopt")
-    for scene in [cantilever(30.0) if which == "cantilever" else _hanging(20.0)]:
+    scene = cantilever(30.0) if which == "cantilever" else _hanging(20.0)
+    for model in [PLANAR] + ([js.Model()] if which == "hanging" else []):
         newton = js.solve(scene)
-        ipopt = js.solve(scene, method="ipopt")
+        ipopt = js.solve(scene, method="ipopt", model=model)
         assert ipopt.converged and newton.stats["formulation"] == "planar"
         np.testing.assert_allclose(float(ipopt.stats["potential"]), float(newton.stats["potential"]), rtol=1e-8)
         np.testing.assert_allclose(float(ipopt.energy), float(newton.energy), rtol=1e-8)
