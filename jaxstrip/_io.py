@@ -24,6 +24,7 @@ A scene file has three required tables and three optional ones::
 
     [loads]                      # optional
     distributed = [0.0, 0.0, -0.3]   # Scene.distributed_load: force per unit length, world axes
+    gravity = [0.0, 0.0, -9.81]      # Scene.gravity: with [strip] density = ..., the strip's weight
 
     [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
     method = "newton"
@@ -59,10 +60,10 @@ __all__ = ["load_scene", "save_scene", "write_result", "read_result", "MIN_SAMPL
 MIN_SAMPLES = 101
 
 _STRIP_REQUIRED = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio")
-_STRIP_OPTIONAL = ("reference_curvature",)
+_STRIP_OPTIONAL = ("reference_curvature", "density")
 _CLAMP_KEYS = ("position", "tangent", "width_direction")
 _END_OPTIONAL = ("force", "free")  # Scene.end_force; free = true: Scene(end=None)
-_LOAD_KEYS = ("distributed",)  # Scene.distributed_load
+_LOAD_KEYS = ("distributed", "gravity")  # Scene.distributed_load, Scene.gravity
 _SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
 _MODEL_KEYS = ("width_term", "clamp_ruling")
 _TABLES = {
@@ -213,14 +214,16 @@ def scene_from_dict(doc: dict):
     force = None
     if "force" in end_t and not free:
         force = _vector("end", "force", end_t["force"])
-    distributed = None
+    distributed = gravity = None
     loads_t = doc.get("loads")
     if loads_t is not None:
         _check_keys("loads", loads_t, _LOAD_KEYS)
         if "distributed" in loads_t:
             distributed = _vector("loads", "distributed", loads_t["distributed"])
+        if "gravity" in loads_t:
+            gravity = _vector("loads", "gravity", loads_t["gravity"])
     try:
-        scene = Scene(strip, start, end, end_force=force, distributed_load=distributed)
+        scene = Scene(strip, start, end, end_force=force, distributed_load=distributed, gravity=gravity)
     except InvalidSceneError as e:
         raise InvalidSceneError(f"[end] {str(e).removeprefix('scene end_').removeprefix('scene ')}"
                                 if "end_force" in str(e) else str(e)) from None
@@ -328,15 +331,18 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
             f"unknown option {unknown[0]!r}; allowed options: {', '.join(_OPTION_KEYS)}")
     strip = scene.strip
     doc = {
-        "strip": {k: float(_host(getattr(strip, k))) for k in _STRIP_REQUIRED + _STRIP_OPTIONAL},
+        "strip": {k: float(_host(getattr(strip, k))) for k in _STRIP_REQUIRED + _STRIP_OPTIONAL
+                  if k != "density" or float(_host(strip.density)) != 0.0},
         "start": {k: _host(getattr(scene.start, k)).tolist() for k in _CLAMP_KEYS},
         "end": ({"free": True} if scene.end is None
                 else {k: _host(getattr(scene.end, k)).tolist() for k in _CLAMP_KEYS}),
     }
     if scene.end_force is not None:
         doc["end"]["force"] = _host(scene.end_force).tolist()
-    if scene.distributed_load is not None:
-        doc["loads"] = {"distributed": _host(scene.distributed_load).tolist()}
+    loads = {k: _host(v).tolist() for k, v in (("distributed", scene.distributed_load), ("gravity", scene.gravity))
+             if v is not None}
+    if loads:
+        doc["loads"] = loads
     solver = {}
     if "method" in options:
         solver["method"] = str(options["method"])

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS"]
+__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load"]
 
 # Gauss-Legendre points per integration step of the distributed load's work (Darboux
 # formulation): gamma is smooth within a step (a spline's Magnus integral), so 4 points
@@ -52,7 +53,20 @@ NO_LOADS = Loads()
 
 def loads_of(scene) -> Loads:
     """The static load layout of a scene."""
-    return Loads(free_end=scene.end is None, distributed=getattr(scene, "distributed_load", None) is not None)
+    distributed = (getattr(scene, "distributed_load", None) is not None or getattr(scene, "gravity", None) is not None)
+    return Loads(free_end=scene.end is None, distributed=distributed)
+
+
+def distributed_load(scene):
+    """The scene's uniform load per unit length (3,), ``distributed_load`` plus the strip's weight
+    rho h b g under ``gravity``; None without either."""
+    q = getattr(scene, "distributed_load", None)
+    g = getattr(scene, "gravity", None)
+    if g is not None:
+        st = scene.strip
+        w = st.density * st.thickness * st.width * jnp.asarray(g, float)
+        q = w if q is None else jnp.asarray(q, float) + w
+    return q
 
 
 def load_points(n_steps: int, per_step: int = LOAD_GAUSS) -> tuple[np.ndarray, np.ndarray]:

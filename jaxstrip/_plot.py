@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from ._io import atomic_path
+from ._loads import distributed_load
 from ._solution import Solution, SolveError
 
 __all__ = ["plot_solution", "plot_fields", "plot_solutions", "animate_path", "COLOR_FIELDS"]
@@ -129,7 +130,7 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
                       label=lab if k == 0 else None, zorder=3)
             points.append((p + a * v)[None])
         ax.scatter(*p, color="k", s=12, depthshade=False, zorder=4)
-    q = solution.scene.distributed_load
+    q = distributed_load(solution.scene)
     if q is not None and np.linalg.norm(np.asarray(q, float)) > 0:
         # The distributed load: arrows of one length (0.1 L) along q, ending on the centre line at
         # nine points, the head at the strip (the load acts there).

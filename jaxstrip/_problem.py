@@ -24,7 +24,7 @@ import numpy as np
 from ._basis import Basis, _design, evaluate_basis, make_basis
 from ._energy import local_values, point_quantities, point_quantities_batched
 from ._geometry import clamp_frame, normalise, safe_norm
-from ._loads import NO_LOADS
+from ._loads import NO_LOADS, distributed_load
 from ._ribbon_energy import ribbon_params_from_strip
 from ._scene import Discretisation, Model, Scene
 
@@ -91,8 +91,8 @@ def scene_data(scene: Scene) -> SceneData:
     else:
         t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
         p1 = (jnp.asarray(scene.end.position, float) - p0) / L
-    q = (jnp.zeros(3) if getattr(scene, "distributed_load", None) is None
-         else jnp.asarray(scene.distributed_load, float) * L**3 / scene.strip.bending_stiffness)
+    load = distributed_load(scene)
+    q = jnp.zeros(3) if load is None else jnp.asarray(load, float) * L**3 / scene.strip.bending_stiffness
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)
     else:

@@ -98,6 +98,9 @@ class Strip:
       poisson_ratio: nu in (-1, 0.5].
       reference_curvature: geodesic curvature kg0 of the flat centre line (1/length).  Positive
         means the flat centre line turns towards the width direction; 0 is a straight strip.
+      density: mass per unit volume rho (>= 0; kg/m^3 for SI input), read only by
+        ``Scene(gravity=...)``: the strip's weight per unit length is rho h b g.  0 (default): no
+        mass.
 
     The plate bending stiffness is D = E h^3 / (12 (1 - nu^2)) and the strip's bending stiffness
     about its width axis B = D b.
@@ -109,6 +112,7 @@ class Strip:
     youngs_modulus: np.ndarray
     poisson_ratio: np.ndarray
     reference_curvature: np.ndarray = 0.0
+    density: np.ndarray = 0.0
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -118,16 +122,18 @@ class Strip:
             self.validate()
 
     def validate(self):
-        L, b, h, E, nu, k = (float(np.asarray(getattr(self, f.name))) for f in dataclasses.fields(self))
+        L, b, h, E, nu, k, rho = (float(np.asarray(getattr(self, f.name))) for f in dataclasses.fields(self))
         for name, v in zip(
-            ["length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature"],
-            [L, b, h, E, nu, k],
+            ["length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature", "density"],
+            [L, b, h, E, nu, k, rho],
         ):
             if not np.isfinite(v):
                 raise InvalidSceneError(f"strip {name} must be finite, got {v}")
         for name, v in [("length", L), ("width", b), ("thickness", h), ("youngs_modulus", E)]:
             if v <= 0:
                 raise InvalidSceneError(f"strip {name} must be positive, got {v}")
+        if rho < 0:
+            raise InvalidSceneError(f"strip density must be >= 0 (mass per unit volume), got {rho}")
         if not (-1.0 < nu <= 0.5):
             raise InvalidSceneError(f"strip poisson_ratio must lie in (-1, 0.5], got {nu}")
         if 0.5 * b * abs(k) >= 1.0:
@@ -208,7 +214,9 @@ class Scene:
 
     ``distributed_load`` (optional, a 3-vector, force per unit length: N/m for SI input) is a
     uniform dead load in world axes along the whole strip, for instance its weight
-    rho g h b times the downward unit vector.  The equilibrium is a stationary point of the total
+    rho g h b times the downward unit vector.  ``gravity`` (optional, a 3-vector, acceleration:
+    m/s^2 for SI input, e.g. [0, 0, -9.81]) adds the strip's weight rho h b g from
+    ``Strip(density=rho)``; with both, the loads add.  The equilibrium is a stationary point of the total
     potential  Pi = E_bending - int_0^L q . (gamma(s) - start.position) ds  (with the end force's
     work below where both are given); ``sol.energy`` stays the bending energy and
     ``sol.stats["potential"]`` is Pi.  Like the clamps it is an array leaf: a new value does not
@@ -231,6 +239,7 @@ class Scene:
     end: Clamp | None
     end_force: np.ndarray | None = None
     distributed_load: np.ndarray | None = None
+    gravity: np.ndarray | None = None
 
     def __post_init__(self):
         if self.end is None and self.end_force is not None:
@@ -242,6 +251,15 @@ class Scene:
             if _concrete(q) and not np.all(np.isfinite(np.asarray(q, dtype=np.float64))):
                 raise InvalidSceneError(f"scene distributed_load must be finite, got {np.asarray(q).tolist()} "
                                         "(a force per unit length in world axes, e.g. [0, 0, -rho g h b])")
+        if self.gravity is not None:
+            g = _as_float(self.gravity, "scene gravity", (3,))
+            object.__setattr__(self, "gravity", g)
+            if _concrete(g) and not np.all(np.isfinite(np.asarray(g, dtype=np.float64))):
+                raise InvalidSceneError(f"scene gravity must be finite, got {np.asarray(g).tolist()} "
+                                        "(an acceleration in world axes, e.g. [0, 0, -9.81])")
+            if isinstance(self.strip, Strip) and _concrete(self.strip.density) and not float(self.strip.density) > 0:
+                raise InvalidSceneError("scene gravity needs the strip's mass: give Strip(density=...) (mass per unit "
+                                        "volume), or a load per unit length as distributed_load=")
         if self.end is None:
             return  # (a free end: nothing to reach)
         if self.end_force is not None:

@@ -37,7 +37,8 @@ __all__ = ["sweep", "SWEEP_FIELDS"]
 
 #: Scene fields ``sweep`` accepts as keywords: strip fields by name, clamp fields as
 #: ``start_position``, ``end_tangent``, ... (arrays with a leading batch axis).
-SWEEP_FIELDS = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature") + tuple(
+_SCALAR_FIELDS = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio", "reference_curvature", "density")
+SWEEP_FIELDS = _SCALAR_FIELDS + tuple(
     f"{c}_{f}" for c in ("start", "end") for f in ("position", "tangent", "width_direction")) + ("distributed_load",)
 
 
@@ -76,8 +77,9 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
         q, q_axis = fields["distributed_load"], 0
     else:
         q, q_axis = (None if q is None else jnp.asarray(q, float)), None
-    for obj, vals in ((batched, (strip, *clamps, q)), (in_axes, (strip_axes, *clamp_axes, q_axis))):
-        for name, v in zip(("strip", "start", "end", "distributed_load"), vals):
+    g = None if scene.gravity is None else jnp.asarray(scene.gravity, float)
+    for obj, vals in ((batched, (strip, *clamps, q, g)), (in_axes, (strip_axes, *clamp_axes, q_axis, None))):
+        for name, v in zip(("strip", "start", "end", "distributed_load", "gravity"), vals):
             object.__setattr__(obj, name, v)
     return batched, in_axes
 
@@ -293,7 +295,7 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     arrays = {}
     for k, v in fields.items():
         a = np.asarray(v, dtype=float)
-        want = 1 if k in SWEEP_FIELDS[:6] else 2
+        want = 1 if k in _SCALAR_FIELDS else 2
         if a.ndim != want or (want == 2 and a.shape[1] != 3):
             shape = "(m,)" if want == 1 else "(m, 3)"
             raise InvalidSceneError(f"sweep field {k} must have shape {shape}, got {a.shape}")
@@ -361,7 +363,7 @@ def _validate_members(scene: Scene, arrays: dict, m: int) -> list[Scene]:
                 cv = {f.name: arrays.get(f"{owner}_{f.name}", [getattr(c, f.name)] * m)[i] for f in dataclasses.fields(c)}
                 clamps.append(Clamp(**{k: np.asarray(v, float) for k, v in cv.items()}))
             q = arrays["distributed_load"][i] if "distributed_load" in arrays else scene.distributed_load
-            members.append(Scene(strip, *clamps, distributed_load=q))
+            members.append(Scene(strip, *clamps, distributed_load=q, gravity=scene.gravity))
         except InvalidSceneError as e:
             raise InvalidSceneError(f"sweep member {i}: {e}") from None
     return members

@@ -245,3 +245,34 @@ def test_ipopt_cross_check_under_load(which):
         assert ipopt.converged and newton.stats["formulation"] == "planar"
         np.testing.assert_allclose(float(ipopt.stats["potential"]), float(newton.stats["potential"]), rtol=1e-8)
         np.testing.assert_allclose(float(ipopt.energy), float(newton.energy), rtol=1e-8)
+
+
+def test_gravity_is_the_weight_per_length():
+    """Scene(gravity=g) with Strip(density=rho) is the distributed load rho h b g (and adds to a
+    distributed_load); a negative density and gravity without a density are refused in one line;
+    the scene file keeps both."""
+    rho, g = 2000.0, np.array([0.0, 0.0, -9.81])
+    strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3, density=rho)
+    weight = rho * 1e-3 * 0.03 * g
+    a = js.solve(js.Scene(strip, START, None, gravity=g))
+    b = js.solve(js.Scene(strip, START, None, distributed_load=weight))
+    np.testing.assert_allclose(float(a.stats["potential"]), float(b.stats["potential"]), rtol=1e-13)
+    c = js.solve(js.Scene(strip, START, None, gravity=g, distributed_load=weight))
+    d = js.solve(js.Scene(strip, START, None, distributed_load=2 * weight))
+    np.testing.assert_allclose(float(c.stats["potential"]), float(d.stats["potential"]), rtol=1e-13)
+    for build, message in [
+        (lambda: js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3, density=-1.0),
+         "strip density must be >= 0"),
+        (lambda: js.Scene(STRIP, START, None, gravity=g), "scene gravity needs the strip's mass"),
+    ]:
+        with pytest.raises(js.InvalidSceneError, match=message) as info:
+            build()
+        assert "\n" not in str(info.value)
+
+
+def test_scene_file_keeps_density_and_gravity(tmp_path):
+    strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3, density=1500.0)
+    scene = js.Scene(strip, START, None, gravity=[0.0, 0.0, -9.81])
+    js.save_scene(scene, tmp_path / "s.toml")
+    back, _ = js.load_scene(tmp_path / "s.toml")
+    assert float(back.strip.density) == 1500.0 and np.asarray(back.gravity).tolist() == [0.0, 0.0, -9.81]
