@@ -159,8 +159,10 @@ def main(out_dir="docs"):
 on this page comes from that script.*
 
 A scene carries a uniform dead load per unit length along the whole strip,
-`js.Scene(strip, start, end, distributed_load=[qx, qy, qz])` (world axes, N/m for SI input; its
-weight is ρ g h b downwards), and its end may be free: `end=None` makes a cantilever.  The
+`js.Scene(strip, start, end, distributed_load=[qx, qy, qz])` (world axes, N/m for SI input), or
+its own weight: `js.Strip(..., density=rho)` with `js.Scene(..., gravity=[0, 0, -9.81])` is the
+load ρ h b g (the two add where both are given).  Its end may be free: `end=None` makes a
+cantilever.  The
 equilibrium is then a stationary point of the total potential
 
     Π = E_bending − ∫₀ᴸ q · (γ(s) − start.position) ds,
@@ -177,6 +179,7 @@ free = true                  # a cantilever (or the end clamp's position, tangen
 
 [loads]
 distributed = [0.0, 0.0, -0.1177]   # N/m, world axes
+# or: gravity = [0.0, 0.0, -9.81] with  density = 3000.0  in [strip]
 ```
 
 ## A flat cable hanging between two connectors

@@ -50,6 +50,7 @@ from ._clamps import end_pose_error, end_terms, merit_scale
 from ._geometry import frame_matrix
 from ._energy import bending_density, regularity_variable
 from ._kinematics import TWIST, Kinematics, _moved, make_kinematics
+from ._lie import MAGNUS_NODES
 from ._loads import NO_LOADS, Loads, load_points
 from ._ribbon_energy import RibbonParams, ribbon_density
 from ._problem import equal_by_settings
@@ -141,6 +142,11 @@ class DarbouxProblem:
     loads: Loads = NO_LOADS
     load_s: np.ndarray | None = None
     load_w: np.ndarray | None = None
+    # The load points' integration steps (m,), partial step lengths (m,) and the basis values at
+    # their partial steps' Magnus nodes (m, 3, n): static tables, as for the check grid.
+    load_step: np.ndarray | None = None
+    load_h: np.ndarray | None = None
+    load_basis: np.ndarray | None = None
 
     @property
     def formulation(self):
@@ -440,8 +446,14 @@ class DarbouxProblem:
 
     def _load_positions_local(self, control, data):
         """The centre line at the load's quadrature points, in the start clamp's axes (its frame
-        integrated from the identity at the origin)."""
-        return self.poses_at(control, self._at_origin(data), jnp.asarray(self.load_s))[1]
+        integrated from the identity at the origin): the node below each point, then a partial
+        Magnus step (``Kinematics.poses_at``, with the basis tables built once)."""
+        k, a = control
+        F, x = self.node_poses(control, self._at_origin(data))
+        B = jnp.asarray(self.load_basis)
+        _, p = self._steps(B @ k, B @ a, data.kg0, jnp.asarray(self.load_h)[:, None])
+        j = np.asarray(self.load_step)
+        return x[j] + jnp.einsum("mij,mj->mi", F[j], p)
 
     @staticmethod
     def _at_origin(data):
@@ -813,8 +825,16 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     kinematics = make_kinematics(basis, substeps, grid, _uses_local_basis)
     if model.formulation == "ribbon":
         kinematics = dataclasses.replace(kinematics, torsion=TWIST)
-    load_s, load_w = load_points(kinematics.n_steps) if loads.distributed else (None, None)
+    load_s = load_w = load_step = load_h = load_basis = None
+    if loads.distributed:
+        N = kinematics.n_steps
+        load_s, load_w = load_points(N)
+        load_step = np.minimum(np.floor(load_s * N).astype(int), N - 1)
+        load_h = load_s - load_step / N
+        nodes = load_step[:, None] / N + load_h[:, None] * MAGNUS_NODES[None, :]
+        load_basis = _design(basis.knots, p, nodes.ravel(), 0).reshape(len(load_s), len(MAGNUS_NODES), n)
     return DarbouxProblem(disc=disc, model=model, kinematics=kinematics, n_free=n_free,
                           n_constraints=0 if loads.free_end else (5 if loaded else 6), groups=np.arange(n_free),
                           check_basis=check_basis, check_local=check_local, check_cols=check_cols, free_full=free_full,
-                          loaded=bool(loaded), loads=loads, load_s=load_s, load_w=load_w)
+                          loaded=bool(loaded), loads=loads, load_s=load_s, load_w=load_w, load_step=load_step,
+                          load_h=load_h, load_basis=load_basis)
