@@ -108,6 +108,19 @@ def buckling():
     i = next(j for j in range(len(fs) - 1) if p.stability[j] * p.stability[j + 1] < 0)
     a, b = p.stability[i], p.stability[i + 1]
     crossing = fs[i] + (fs[i + 1] - fs[i]) * a / (a - b)
+    fs2 = (0.99, 1.01, 1.02, 1.05, 1.1, 1.2)
+    p2 = js.path(scene, distributed_loads=[[0, 0, -f * qc * B] for f in fs2], model=js.Model(formulation="ribbon"),
+                 branch_switch=True)
+    rows2 = ["| q / q_c | stable | stability eigenvalue (B/L) | largest lateral displacement / L | "
+             "(lateral displacement)² / (q / q_c − 1) | total potential (B/L) |", "|---|---|---|---|---|---|"]
+    for f, sol in zip(fs2, p2.solutions):
+        y = float(np.max(np.abs(np.asarray(sol.sample(41)[1])[:, 1])))
+        ratio = f"{y * y / (f - 1):.3f}" if f > 1 else "-"
+        rows2.append(f"| {f:g} | {bool(sol.stats['stable'])} | {float(sol.stats['stability_eigenvalue']):+.5f} | "
+                     f"{y:.4f} | {ratio} | {float(sol.stats['potential']) / B:+.6f} |")
+    rows = rows + ["", "With `branch_switch=True` the path leaves the unstable straight state along its critical mode "
+                   f"({[e.kind for e in p2.events]} at step {[e.index for e in p2.events]}) and follows the "
+                   "buckled branch:", ""] + rows2
     text = (f"Reference (linearised Kirchhoff rod, shooting): q_c L³ / sqrt(EI GJ) = {k:.6f}; with the ribbon "
             f"model's EI = (1 - ν²) B and GJ = 2 (1 - ν) B this is q_c L³/B = {qc:.5f}.  The stability eigenvalue "
             f"crosses zero at q = {crossing:.5f} q_c (relative error {abs(crossing - 1):.1e}); the path reports "
@@ -233,7 +246,8 @@ The same cantilever turned on its edge (width direction +z, the load along it). 
 its own plane (the geodesic curvature is held at zero), so it stays exactly straight until it
 buckles sideways.  Followed with `js.path(..., distributed_loads=...)` in the regularised ribbon
 model (`Model(formulation="ribbon")`), whose second variation at the straight state is that of
-the Kirchhoff rod with EI = (1 − ν²) B and GJ = 2 (1 − ν) B for any width and thickness:
+the Kirchhoff rod with EI = (1 − ν²) B and GJ = 2 (1 − ν) B for any width and thickness; the
+straight branch:
 
 {chr(10).join(ltb_rows)}
 

@@ -47,7 +47,8 @@ __all__ = ["path", "Path", "PathEvent"]
 @dataclasses.dataclass(frozen=True)
 class PathEvent:
     """Something that happened at step ``index`` (the pose index): ``kind`` is "fold",
-    "snap-through", "stability change" or "failed"; ``message`` says what and what it means."""
+    "snap-through", "stability change", "branch switch" or "failed"; ``message`` says what and
+    what it means."""
 
     index: int
     kind: str
@@ -98,6 +99,52 @@ def _fold_estimate(stab, i):
     return (i - 1) + b * b / (a * a - b * b)
 
 
+def critical_mode(sol: Solution) -> np.ndarray:
+    """The critical mode of an equilibrium: the eigenvector dz (free unknowns) of the smallest
+    eigenvalue of the second variation on the constraint manifold relative to the fields' L2
+    metric, min (dz^T H dz) / (dz^T M dz) over C dz = 0 (``stats["stability_eigenvalue"]``),
+    computed on the host from the Solution's Hessian and clamp Jacobian."""
+    import scipy.linalg
+
+    problem = sol.meta.problem
+    H = np.asarray(sol.hessian, float)
+    C = np.asarray(sol.constraint_jacobian, float)
+    M = np.asarray(problem.metric(), float)
+    Z = scipy.linalg.null_space(C) if C.shape[0] else np.eye(H.shape[0])
+    A = Z.T @ (0.5 * (H + H.T)) @ Z
+    _, V = scipy.linalg.eigh(A, Z.T @ M @ Z)
+    return Z @ V[:, 0]
+
+
+# The displacement (units L) along the critical mode from which ``path(..., branch_switch=True)``
+# solves again.
+SWITCH_DISPLACEMENT = 1e-2
+
+
+def _switched(sol: Solution, kw) -> Solution | None:
+    """A stable equilibrium reached from the unstable ``sol`` displaced along its critical mode
+    (either sign: the first that converges to a stable state), or None."""
+    from ._problem import scene_data  # (a host-side helper of path, not of the solver)
+
+    if sol.hessian is None or sol.constraint_jacobian is None:
+        return None
+    problem = sol.meta.problem
+    data = scene_data(sol.scene)
+    z = problem.compress(sol.control, data)
+    dz = critical_mode(sol)
+    move = float(problem.shape_change(z, jnp.asarray(dz), data))
+    if not move > 0:
+        return None
+    for sign in (1.0, -1.0):
+        zz = z + sign * SWITCH_DISPLACEMENT / move * jnp.asarray(dz)
+        start = dataclasses.replace(sol, control=problem.expand(zz, data), hessian=None, constraint_jacobian=None,
+                                    span_hessian=None)
+        other = solve(sol.scene, init=start, **kw)
+        if other.converged and bool(other.stats["stable"]):
+            return other
+    return None
+
+
 def _shape_jump(a: Solution, b: Solution, n=101):
     L = float(np.asarray(a.scene.strip.length))
     xa = np.asarray(a.sample(n)[1])
@@ -106,8 +153,8 @@ def _shape_jump(a: Solution, b: Solution, n=101):
 
 
 def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution | None = None, snap: bool = True,
-         model: Model | None = None, discretisation: Discretisation | None = None, tol=1e-10,
-         progress=None) -> Path:
+         branch_switch: bool = False, model: Model | None = None, discretisation: Discretisation | None = None,
+         tol=1e-10, progress=None) -> Path:
     """Follow the end clamp through ``end_poses`` (a sequence of Clamps) from ``scene``, or the
     distributed load through ``distributed_loads`` (a sequence of 3-vectors, force per unit
     length: a loading path); one of the two.
@@ -115,7 +162,11 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
     The first step is solved from ``init`` (or from the default start); every later one from the
     previous equilibrium.  Where the stability eigenvalue changes sign between two converged
     steps (a bifurcation, or a fold passed on an unstable branch), a "stability change" event
-    says so with the interpolated crossing.  ``progress``: optional callable ``progress(i, n)``
+    says so with the interpolated crossing.  ``branch_switch=True``: where the equilibrium loses
+    its stability there (a bifurcation: the followed branch goes on, unstable), the strip is
+    displaced along the critical mode (``critical_mode``, by 1e-2 L) and solved again from there;
+    if that finds a stable equilibrium the path continues on it, with a "branch switch" event
+    (its energy and its distance from the unstable one).  ``progress``: optional callable ``progress(i, n)``
     after each step (the CLI draws a progress bar with it).  Returns a ``Path``; never raises for
     a failed step (its entry is None and an event says why).
     """
@@ -170,6 +221,18 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
                         f"(largest displacement {jump:.3g} L, energy {float(prev.energy):.6g} -> "
                         f"{float(fresh.energy):.6g}, units of the input){why}")))
                     sol = fresh
+        if sol.converged and branch_switch and prev is not None and bool(prev.stats["stable"]) \
+                and not bool(sol.stats["stable"]):
+            other = _switched(sol, kw)
+            if other is not None:
+                a, b = stability_measure(prev), stability_measure(sol)
+                at = f", crossing zero near step {i - 1 + a / (a - b):.3f}" if i > 0 and a * b < 0 else ""
+                events.append(PathEvent(i, "branch switch", (
+                    f"step {i}: the equilibrium followed from step {i - 1 if i else 'init'} is not stable (stability "
+                    f"eigenvalue {a:.3g} -> {b:.3g} B/L{at}); displaced along its critical mode it settles on a "
+                    f"stable branch (energy {float(sol.energy):.6g} -> {float(other.energy):.6g}, units of the input; "
+                    f"largest displacement {_shape_jump(sol, other):.3g} L)")))
+                sol = other
         if sol.converged:
             if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
                 a, b = stability_measure(prev), stability_measure(sol)

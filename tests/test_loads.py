@@ -230,6 +230,18 @@ def test_lateral_torsional_buckling_of_the_ribbon_model_at_the_rod_load():
     crossing = 0.99 + 0.02 * a / (a - b)
     assert abs(crossing - 1.0) < 2e-3, crossing
     assert "crosses zero near step" in p.events[0].message
+    # Past the bifurcation, branch_switch=True leaves the unstable straight state along its
+    # critical mode for the stable buckled branch: sideways (y) and twisted, its amplitude growing
+    # like sqrt(q - q_c) (a supercritical pitchfork).
+    fs = (0.99, 1.01, 1.04)
+    p = js.path(on_edge, distributed_loads=[[0, 0, -f * qc * B] for f in fs], model=js.Model(formulation="ribbon"),
+                branch_switch=True)
+    assert p.completed and [(e.index, e.kind) for e in p.events] == [(1, "branch switch")], p.events
+    side = [np.max(np.abs(np.asarray(sol.sample(21)[1])[:, 1])) for sol in p.solutions]
+    assert side[0] < 1e-12 < 0.05 < side[1] < side[2]
+    np.testing.assert_allclose(side[2] / side[1], 2.0, rtol=0.15)  # sqrt(0.04 / 0.01)
+    assert all(bool(sol.stats["stable"]) for sol in p.solutions)
+    assert "crossing zero near step 0.5" in p.events[0].message
 
 
 @pytest.mark.parametrize("which", ["cantilever", pytest.param("hanging", marks=pytest.mark.slow)])
