@@ -163,6 +163,7 @@ def test_warm_start_from_an_equilibrium_skips_the_re_solve(example_solution):
         assert np.max(np.abs(xa - xb)) < 1e-7 * L and np.max(np.abs(da - db)) < 1e-6
 
 
+@pytest.mark.slow  # (the structured program at the default n: a compilation of its own; test_structured checks its pieces)
 def test_structured_iteration_takes_the_dense_iterations(monkeypatch):
     """The Newton iteration with the Hessian kept in structure (``_structured.py``; forced here at
     the default n, where solve uses the dense one) takes the dense iteration's path: the same
@@ -249,6 +250,7 @@ def test_predictor_gradients_without_integrating_equal_the_integrated_ones(examp
     assert np.max(np.abs(dc - dc_ref)) <= 1e-9 * np.max(np.abs(dc_ref))
 
 
+@pytest.mark.slow  # (its own derivative program; test_implicit differentiates in the reference curvature)
 def test_warm_start_across_reference_curvature_differentiates_through_the_integrator():
     """A warm start from a Solution of another dimensionless reference curvature kappa_g0 L
     changes the end transform along the homotopy, which ``pose_gradients`` does not see: solve

@@ -45,6 +45,7 @@ def _check_planar(sol, scene, ref, e_tol, f_tol):
     assert np.max(x[:, 2]) <= 1e-9 and np.min(x[:, 2]) < -0.3  # the branch below the chord
 
 
+@pytest.mark.slow  # (IPOPT on the full model of a planar scene; the 3D cross-check below runs by default)
 def test_darboux_ipopt_matches_exact_elastica(planar_scene, elastica):
     sol = js.solve(planar_scene, method="ipopt")
     _check_planar(sol, planar_scene, elastica, 1e-6, 1e-5)

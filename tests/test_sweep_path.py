@@ -165,6 +165,7 @@ def test_saddle_direction_batches_member_by_member():
 CURVED_SWEEP = js.Discretisation(n_control=34)
 
 
+@pytest.mark.slow  # (the curved band at its sweep discretisation; a refused planar member is checked by default)
 def test_failed_member_does_not_poison_the_others():
     """On the curved band, a width of 0.3 L is past what the scene allows (the equilibrium would
     reach an edge of regression; docs/width_sweep.md): that member fails with a reason, the others
