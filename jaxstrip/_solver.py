@@ -752,14 +752,17 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     linearly.  At h >= 1 exactly b: the last stage
     solves for the requested poses, not for their rounded interpolation.
 
-    Where the distributed load changes (the default start ramps it from zero), the load comes
-    first: it is ramped over h in [0, 1/2] with the clamps at a's poses, and the clamps move over
+    Where the distributed load changes (the default start ramps it from zero) and the clamps
+    move, the load comes first: it is ramped over h in [0, 1/2] with the clamps at a's poses, and the clamps move over
     [1/2, 1] under the full load, so that the strip sags along its load before the clamps buckle
     it (an arch pushed up by the start's shape and loaded afterwards can snap through, or stay on
     the branch bent against its weight)."""
     h_load = h
     if a.q is not None and b.q is not None:
-        loads_first = jnp.any(a.q != b.q)
+        # (Only where the clamps move as well: a cantilever's homotopy is the load's alone.)
+        moves = jnp.any(jnp.stack([jnp.any(x != y) for x, y in ((a.p0, b.p0), (a.t0, b.t0), (a.e0, b.e0),
+                                                                (a.p1, b.p1), (a.t1, b.t1), (a.e1, b.e1))]))
+        loads_first = jnp.any(a.q != b.q) & moves
         h_load = jnp.where(loads_first, jnp.minimum(1.0, 2.0 * h), h)
         h = jnp.where(loads_first, jnp.maximum(0.0, 2.0 * h - 1.0), h)
     p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
