@@ -365,6 +365,9 @@ def _path(args) -> int:
     scene, options, status = _scene_and_outputs(args, [(args.out, "path result"), (args.animate, "animation")])
     if status is not None:
         return status
+    if scene.end is None:
+        return _bad(f"{args.scene}: the end is free ([end] free = true): a path moves the end clamp; give the scene an "
+                    "end clamp")
     try:
         target = scene.end.moved(np.asarray(args.end_position) - np.asarray(scene.end.position),
                                  np.asarray(args.end_rotation))

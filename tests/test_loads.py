@@ -288,3 +288,21 @@ def test_scene_file_keeps_density_and_gravity(tmp_path):
     js.save_scene(scene, tmp_path / "s.toml")
     back, _ = js.load_scene(tmp_path / "s.toml")
     assert float(back.strip.density) == 1500.0 and np.asarray(back.gravity).tolist() == [0.0, 0.0, -9.81]
+
+
+def test_cli_solves_a_free_end_and_refuses_its_path(tmp_path, capsys):
+    """`jaxstrip solve` writes the cantilever's result (with its potential); `jaxstrip path`
+    refuses a scene without an end clamp in one line and writes nothing."""
+    from jaxstrip import cli
+
+    scene_file = tmp_path / "cantilever.toml"
+    js.save_scene(cantilever(3.0), scene_file)
+    out = tmp_path / "result.json"
+    assert cli.main(["solve", str(scene_file), "--out", str(out)]) == 0
+    doc = js.read_result(out)
+    np.testing.assert_allclose(doc["stats"]["potential"] / B, loaded_cantilever(3.0).potential, rtol=1e-8)
+    capsys.readouterr()
+    bad = tmp_path / "path.json"
+    assert cli.main(["path", str(scene_file), "--out", str(bad), "--end-position", "0.5", "0", "0", "--steps", "2"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "the end is free" in err and "\n" not in err and not bad.exists()
