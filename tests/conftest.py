@@ -38,35 +38,36 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
 # How pytest-xdist shares the tests between its two workers (pyproject.toml: --dist loadgroup
 # --no-loadscope-reorder).  Each test file is a group, run whole on one worker with its module
 # fixtures and compiled programs; files that share references form one group (SHARED_GROUPS).
-# The groups are handed out longest first (LONGEST_FIRST, with the CPU seconds of each alone, in
-# its own process, in the comments: a worker has one of the two cores), so that the two workers
+# The groups are handed out longest first (LONGEST_FIRST, with the seconds of each in a cold run of
+# the suite in the comments), so that the two workers
 # finish within a short group of each other; groups not listed follow in collection order.
 SHARED_GROUPS = {"test_stability": "planar_branches", "test_snap_through": "planar_branches"}
 LONGEST_FIRST = (
-    "test_darboux",  # 124
-    "test_sweep_path",  # 110
-    "test_implicit",  # 96
-    "test_resolution",  # 70
-    "test_loads",  # 90
-    "test_ribbon_energy",  # 55
-    "test_cli_workbench",  # 46
-    "planar_branches",  # 43 (test_stability, test_snap_through: the same elastica branches)
-    "test_structured",  # 40
-    "test_ipopt",  # 39
-    "test_planar_reduction",  # 36
-    "test_buckling",  # 29
-    "test_plan",  # 29
-    "test_lie",  # 27
-    "test_model_selection",  # 25
-    "test_bishop",  # 25
-    "test_planar_accuracy",  # 22
+    # (Seconds of each file in a cold run of the whole suite, both workers busy.)
+    "test_loads",  # 123
+    "test_darboux",  # 114
+    "test_resolution",  # 83
+    "test_implicit",  # 76
+    "test_sweep_path",  # 76
+    "test_ribbon_energy",  # 62
+    "test_structured",  # 51
+    "test_cli_workbench",  # 37
+    "planar_branches",  # 37 (test_stability, test_snap_through: the same elastica branches)
+    "test_ipopt",  # 26
+    "test_buckling",  # 25
+    "test_bad_input_table",  # 23
     "test_functional",  # 22
-    "test_io_cli",  # 21
-    "test_bad_input_table",  # 21
-    "test_scene_and_failures",  # 18
+    "test_model_selection",  # 22
+    "test_lie",  # 18
+    "test_bishop",  # 18
     "test_export",  # 17
-    "test_invariance",  # 15
-    "test_rotations",  # 10
+    "test_planar_reduction",  # 16
+    "test_planar_accuracy",  # 12
+    "test_rotations",  # 6
+    "test_io_cli",  # 6
+    "test_scene_and_failures",  # 4
+    "test_plan",
+    "test_invariance",
 )
 
 
