@@ -9,7 +9,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene, Strip  # noqa: E402
+from ._scene import Clamp, Discretisation, InvalidSceneError, Model, PointLoad, Scene, Strip  # noqa: E402
 from ._solution import Reaction, Reactions, Solution, SolveError  # noqa: E402
 from ._solve import solve  # noqa: E402
 from ._solver import MESSAGES, RESULTS  # noqa: E402
@@ -23,7 +23,7 @@ from ._version import __version__  # noqa: E402
 
 
 __all__ = [
-    "Clamp", "Discretisation", "InvalidSceneError", "Model", "Scene", "Strip",
+    "Clamp", "Discretisation", "InvalidSceneError", "Model", "PointLoad", "Scene", "Strip",
     "Reaction", "Reactions", "Solution", "SolveError", "SolveStats", "solve", "MESSAGES", "RESULTS",
     "load_scene", "save_scene", "write_result", "read_result",
     "plot_solution", "plot_fields", "plot_solutions", "animate_path",

@@ -163,8 +163,8 @@ class DarbouxProblem:
     # (O(n) factorisation) for many control values.
     @property
     def supports_structured(self):
-        # (The distributed load's Hessian is dense: autodiff through the integration.)
-        return not self.loads.distributed
+        # (The loads' Hessians are dense: autodiff through the integration.)
+        return not (self.loads.distributed or self.loads.tip)
     # Intrinsic unknowns (kappa_n, d0): isometric by construction, the end clamp's conditions are
     # all the constraints.
     intrinsic = True
@@ -180,7 +180,7 @@ class DarbouxProblem:
 
     @property
     def evaluates_from_constraints(self):
-        return not self.loads.distributed  # (the load's work needs its own integration)
+        return not (self.loads.distributed or self.loads.tip)  # (the loads' work needs its own terms)
 
     @property
     def supports_exact_start(self):
@@ -351,6 +351,8 @@ class DarbouxProblem:
             c, load = self._end_terms(*self._placed(R, p, d), d)
             if X is not None:
                 load = load + self._distributed_work(X, d)
+            if self.loads.tip:
+                load = load - jnp.dot(d.tip, self._placed(R, p, d)[1])
             return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
 
         return f
@@ -410,7 +412,8 @@ class DarbouxProblem:
         f_start = init.reactions.end.force * init.scene.strip.length**2 / init.scene.strip.bending_stiffness
         data0 = dataclasses.replace(data, wbar=old.wbar, kg0=old.kg0, p0=shift, t0=old.t0, e0=old.e0,
                                     p1=shift + old.p1, t1=old.t1, e1=old.e1, f1=f_start,
-                                    q=old.q if old.q is not None else data.q)
+                                    q=old.q if old.q is not None else data.q,
+                                    tip=old.tip if old.tip is not None else data.tip)
         return control, data0
 
     # ------------------------------------------------------------------ functional
@@ -435,7 +438,13 @@ class DarbouxProblem:
         out = jnp.zeros((), z.dtype)
         if self.loaded:
             out = out + self._end_terms(*self.end_pose(self.expand(z), data), data)[1]
-        return out + self.distributed_potential(z, data)
+        return out + self.distributed_potential(z, data) + self.tip_potential(z, data)
+
+    def tip_potential(self, z, data):
+        """-F . gamma(1) of the point forces at the free end (units B / L; zero without)."""
+        if not self.loads.tip:
+            return jnp.zeros((), z.dtype)
+        return -jnp.dot(data.tip, self.end_pose(self.expand(z), data)[1])
 
     def distributed_potential(self, z, data):
         """-q . int_0^1 gamma ds (units B / L), by Gauss-Legendre quadrature on every integration
@@ -529,7 +538,10 @@ class DarbouxProblem:
 
     def end_values(self, z, data):
         """The end conditions and the load potential (``constraints``, ``load_potential``)."""
-        c, load = self._end_terms(*self.end_pose(self.expand(z), data), data)
+        F1, x1 = self.end_pose(self.expand(z), data)
+        c, load = self._end_terms(F1, x1, data)
+        if self.loads.tip:
+            load = load - jnp.dot(data.tip, x1)
         return c, load + self.distributed_potential(z, data)
 
     def objective_from(self, z, data, lam, mu, c, load=None):
@@ -677,10 +689,11 @@ class DarbouxProblem:
     def _load_derivatives(self, z, data):
         """Gradient and Hessian of ``distributed_potential`` (autodiff through the integration;
         zeros without a distributed load)."""
-        if not self.loads.distributed:
+        if not (self.loads.distributed or self.loads.tip):
             N = self.n_free
             return jnp.zeros((N,), z.dtype), jnp.zeros((N, N), z.dtype)
-        return jax.grad(self.distributed_potential)(z, data), jax.hessian(self.distributed_potential)(z, data)
+        f = lambda zz, d: self.distributed_potential(zz, d) + self.tip_potential(zz, d)  # noqa: E731
+        return jax.grad(f)(z, data), jax.hessian(f)(z, data)
 
     def _energy_derivatives(self, z, data):
         """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the

@@ -26,6 +26,10 @@ A scene file has three required tables and three optional ones::
     distributed = [0.0, 0.0, -0.3]   # Scene.distributed_load: force per unit length, world axes
     gravity = [0.0, 0.0, -9.81]      # Scene.gravity: with [strip] density = ..., the strip's weight
 
+    [[loads.point]]              # optional, repeatable: Scene.point_loads (at the free end only)
+    arc_length = 1.0
+    force = [0.0, 0.0, -0.01]
+
     [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
     method = "newton"
 
@@ -52,7 +56,7 @@ import tomllib
 import numpy as np
 
 from ._version import __version__
-from ._scene import CONSTRAINTS, METHODS, Clamp, Discretisation, InvalidSceneError, Model, Scene, Strip
+from ._scene import CONSTRAINTS, METHODS, Clamp, Discretisation, InvalidSceneError, Model, PointLoad, Scene, Strip
 
 __all__ = ["load_scene", "save_scene", "write_result", "read_result", "MIN_SAMPLES"]
 
@@ -63,7 +67,8 @@ _STRIP_REQUIRED = ("length", "width", "thickness", "youngs_modulus", "poisson_ra
 _STRIP_OPTIONAL = ("reference_curvature", "density")
 _CLAMP_KEYS = ("position", "tangent", "width_direction")
 _END_OPTIONAL = ("force", "free")  # Scene.end_force; free = true: Scene(end=None)
-_LOAD_KEYS = ("distributed", "gravity")  # Scene.distributed_load, Scene.gravity
+_LOAD_KEYS = ("distributed", "gravity", "point")  # Scene.distributed_load, Scene.gravity, Scene.point_loads
+_POINT_KEYS = ("arc_length", "force")  # a PointLoad
 _SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
 _MODEL_KEYS = ("width_term", "clamp_ruling")
 _TABLES = {
@@ -215,6 +220,7 @@ def scene_from_dict(doc: dict):
     if "force" in end_t and not free:
         force = _vector("end", "force", end_t["force"])
     distributed = gravity = None
+    points = []
     loads_t = doc.get("loads")
     if loads_t is not None:
         _check_keys("loads", loads_t, _LOAD_KEYS)
@@ -222,8 +228,20 @@ def scene_from_dict(doc: dict):
             distributed = _vector("loads", "distributed", loads_t["distributed"])
         if "gravity" in loads_t:
             gravity = _vector("loads", "gravity", loads_t["gravity"])
+        if "point" in loads_t:
+            entries = loads_t["point"]
+            if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+                raise InvalidSceneError("[loads] point must be an array of tables: [[loads.point]] with arc_length and force")
+            for e in entries:
+                _check_keys("loads.point", e, _POINT_KEYS, _POINT_KEYS)
+                try:
+                    points.append(PointLoad(_number("loads.point", "arc_length", e["arc_length"]),
+                                            _vector("loads.point", "force", e["force"])))
+                except InvalidSceneError as err:
+                    raise InvalidSceneError(f"[[loads.point]] {err}") from None
     try:
-        scene = Scene(strip, start, end, end_force=force, distributed_load=distributed, gravity=gravity)
+        scene = Scene(strip, start, end, end_force=force, distributed_load=distributed, gravity=gravity,
+                      point_loads=tuple(points))
     except InvalidSceneError as e:
         raise InvalidSceneError(f"[end] {str(e).removeprefix('scene end_').removeprefix('scene ')}"
                                 if "end_force" in str(e) else str(e)) from None
@@ -341,6 +359,9 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
         doc["end"]["force"] = _host(scene.end_force).tolist()
     loads = {k: _host(v).tolist() for k, v in (("distributed", scene.distributed_load), ("gravity", scene.gravity))
              if v is not None}
+    if scene.point_loads:
+        loads["point"] = [{"arc_length": float(_host(pl.arc_length)), "force": _host(pl.force).tolist()}
+                          for pl in scene.point_loads]
     if loads:
         doc["loads"] = loads
     solver = {}
@@ -374,9 +395,19 @@ def save_scene(scene: Scene, path, options: dict | None = None):
     doc = scene_to_dict(scene, options)
     lines = ["# jaxstrip scene", ""]
     for table, values in doc.items():
-        lines.append(f"[{table}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items())
-        lines.append("")
+        # (Lists of tables, [loads] point, as arrays of tables after their table's own keys.)
+        plain = {k: v for k, v in values.items() if not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        if plain or len(plain) == len(values):
+            lines.append(f"[{table}]")
+            lines.extend(f"{k} = {_toml_value(v)}" for k, v in plain.items())
+            lines.append("")
+        for k, entries in values.items():
+            if k in plain:
+                continue
+            for entry in entries:
+                lines.append(f"[[{table}.{k}]]")
+                lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in entry.items())
+                lines.append("")
     _atomic_write_text(path, "\n".join(lines))
 
 

@@ -42,10 +42,11 @@ class Loads:
 
     free_end: bool = False
     distributed: bool = False
+    tip: bool = False  # dead point forces at the free end (``Scene(point_loads=...)``)
 
     @property
     def any(self) -> bool:
-        return self.free_end or self.distributed
+        return self.free_end or self.distributed or self.tip
 
 
 NO_LOADS = Loads()
@@ -54,7 +55,7 @@ NO_LOADS = Loads()
 def loads_of(scene) -> Loads:
     """The static load layout of a scene."""
     distributed = (getattr(scene, "distributed_load", None) is not None or getattr(scene, "gravity", None) is not None)
-    return Loads(free_end=scene.end is None, distributed=distributed)
+    return Loads(free_end=scene.end is None, distributed=distributed, tip=bool(getattr(scene, "point_loads", ())))
 
 
 def distributed_load(scene):

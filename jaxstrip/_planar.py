@@ -82,7 +82,9 @@ def is_planar(scene) -> bool:
         d = (np.asarray(scene.end.position, float) - np.asarray(scene.start.position, float)) / float(scene.strip.length)
         off = max(abs(float(np.dot(d, e0))), abs(float(np.dot(t1, e0))), float(np.max(np.abs(e1 - e0))))
     # An end force (load control) and a distributed load must lie in the plane too.
-    for force in (getattr(scene, "end_force", None), getattr(scene, "distributed_load", None)):
+    forces = [getattr(scene, "end_force", None), getattr(scene, "distributed_load", None), getattr(scene, "gravity", None)]
+    forces += [pl.force for pl in getattr(scene, "point_loads", ())]
+    for force in forces:
         if force is not None and np.linalg.norm(np.asarray(force, float)) > 0:
             force = np.asarray(force, float)
             off = max(off, abs(float(np.dot(force, e0))) / float(np.linalg.norm(force)))
@@ -125,7 +127,7 @@ class PlanarProblem:
 
     @property
     def evaluates_from_constraints(self):
-        return not self.loads.distributed  # (the merit function needs the load's work too)
+        return not (self.loads.distributed or self.loads.tip)  # (the merit function needs the loads' work too)
     intrinsic = True
     # (Isometric exactly: the sampled surface is the Darboux one with d0 = 0.)
     isometry_tolerance = ISOMETRY_TOLERANCE
@@ -286,6 +288,9 @@ class PlanarProblem:
             v = jnp.asarray(self.load_weight)
             centroid = data.p0 + jnp.dot(v, jnp.cos(theta)) * data.t0 + jnp.dot(v, jnp.sin(theta)) * eta0
             out = out - jnp.dot(data.q, centroid)
+        if self.loads.tip:
+            X1, Z1, _ = self._end(z)
+            out = out - jnp.dot(data.tip, data.p0 + X1 * data.t0 + Z1 * eta0)
         return out
 
     def kkt_terms(self, z, lam, data, hessian=True):

@@ -142,6 +142,15 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
             ax.quiver(*tail, *(head - tail), color="tab:purple", linewidth=1.0, arrow_length_ratio=0.3, zorder=3,
                       label=f"load {np.linalg.norm(np.asarray(q, float)):.3g} per length" if i == 0 else None)
         points.append(tails)
+    for i, pl in enumerate(solution.scene.point_loads):
+        # A point force at the free end: one arrow ending there, 0.2 L long.
+        F = np.asarray(pl.force, float)
+        if np.linalg.norm(F) > 0:
+            head = X[-1, X.shape[1] // 2]
+            tail = head - 0.2 * L * F / np.linalg.norm(F)
+            ax.quiver(*tail, *(head - tail), color="tab:orange", linewidth=1.8, arrow_length_ratio=0.25, zorder=3,
+                      label=f"point force {np.linalg.norm(F):.3g}" if i == 0 else None)
+            points.append(tail[None])
     P = np.concatenate(points)
     lo, hi = P.min(0), P.max(0)
     pad = 0.05 * max(float(np.max(hi - lo)), 1e-12)

@@ -40,7 +40,7 @@ GAUGE_WEIGHT = 1e2
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
-    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q"], meta_fields=[])
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q", "tip"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class SceneData:
     """A scene in dimensionless form: lengths / L, start clamp at the origin, forces in B / L^2.
@@ -69,6 +69,8 @@ class SceneData:
     # e1 are the unbent strip's end pose (start tangent, start width direction), never read as
     # conditions.
     q: jax.Array = None
+    # The dead point force at the free end, F L^2 / B (the sum of ``Scene.point_loads``; zero without).
+    tip: jax.Array = None
 
 
 def equal_by_settings(cls):
@@ -92,6 +94,9 @@ def scene_data(scene: Scene) -> SceneData:
         t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
         p1 = (jnp.asarray(scene.end.position, float) - p0) / L
     load = distributed_load(scene)
+    points = getattr(scene, "point_loads", ())
+    tip = (sum((jnp.asarray(pl.force, float) for pl in points), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
+           if points else jnp.zeros(3))
     q = jnp.zeros(3) if load is None else jnp.asarray(load, float) * L**3 / scene.strip.bending_stiffness
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)
@@ -103,7 +108,7 @@ def scene_data(scene: Scene) -> SceneData:
         wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
         kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
         p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1, f1=f1, a1=a1,
-        stretching=ribbon.lam, nu=ribbon.nu, q=q,
+        stretching=ribbon.lam, nu=ribbon.nu, q=q, tip=tip,
     )
 
 

@@ -205,6 +205,30 @@ class Clamp:
 
 
 @_pytree_dataclass
+class PointLoad:
+    """A dead point force at arc length ``arc_length`` along the strip (force units, world axes).
+
+    Only the free end is supported (``arc_length`` equal to the strip's length, with
+    ``Scene(end=None)``): at an interior arc length the curvature's slope jumps, which the uniform
+    knots do not resolve, and at a clamped end the clamp carries the load.  ``moment`` must be
+    None (point moments are not supported)."""
+
+    arc_length: np.ndarray
+    force: np.ndarray
+    moment: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "arc_length", _as_float(self.arc_length, "point load arc_length"))
+        object.__setattr__(self, "force", _as_float(self.force, "point load force", (3,)))
+        if self.moment is not None:
+            raise InvalidSceneError("point moments are not supported; give PointLoad(arc_length, force) without moment")
+        if _concrete(self.arc_length, self.force):
+            if not np.isfinite(float(self.arc_length)) or not np.all(np.isfinite(np.asarray(self.force))):
+                raise InvalidSceneError(f"point load arc_length and force must be finite, got "
+                                        f"{float(self.arc_length)} and {np.asarray(self.force).tolist()}")
+
+
+@_pytree_dataclass
 class Scene:
     """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L.
 
@@ -216,7 +240,9 @@ class Scene:
     uniform dead load in world axes along the whole strip, for instance its weight
     rho g h b times the downward unit vector.  ``gravity`` (optional, a 3-vector, acceleration:
     m/s^2 for SI input, e.g. [0, 0, -9.81]) adds the strip's weight rho h b g from
-    ``Strip(density=rho)``; with both, the loads add.  The equilibrium is a stationary point of the total
+    ``Strip(density=rho)``; with both, the loads add.  ``point_loads`` (optional, a sequence of
+    ``PointLoad``) puts dead point forces at the free end (``end=None``); their work
+    F . (gamma(L) - start.position) enters Pi.  The equilibrium is a stationary point of the total
     potential  Pi = E_bending - int_0^L q . (gamma(s) - start.position) ds  (with the end force's
     work below where both are given); ``sol.energy`` stays the bending energy and
     ``sol.stats["potential"]`` is Pi.  Like the clamps it is an array leaf: a new value does not
@@ -240,8 +266,24 @@ class Scene:
     end_force: np.ndarray | None = None
     distributed_load: np.ndarray | None = None
     gravity: np.ndarray | None = None
+    point_loads: tuple = ()
 
     def __post_init__(self):
+        loads = tuple(self.point_loads or ())
+        object.__setattr__(self, "point_loads", loads)
+        for i, pl in enumerate(loads):
+            if not isinstance(pl, PointLoad):
+                raise InvalidSceneError(f"point_loads[{i}] must be a jaxstrip.PointLoad, got {type(pl).__name__}")
+            if self.end is not None:
+                raise InvalidSceneError("a point load at a clamped end is carried by the clamp; point loads need a free "
+                                        "end (end=None), or use end_force for a clamp under load control")
+            if isinstance(self.strip, Strip) and _concrete(pl.arc_length, self.strip.length):
+                L = float(np.asarray(self.strip.length))
+                if abs(float(np.asarray(pl.arc_length)) - L) > 1e-12 * L:
+                    raise InvalidSceneError(
+                        f"point_loads[{i}] is at arc length {float(np.asarray(pl.arc_length)):.6g}: only the free end "
+                        f"(arc_length = length = {L:.6g}) is supported; interior point loads need knots at their arc "
+                        "lengths, which the uniform discretisation does not have")
         if self.end is None and self.end_force is not None:
             raise InvalidSceneError("end_force puts an end clamp under load control and needs end=Clamp(...); a free end "
                                     "(end=None) takes no end_force")

@@ -762,7 +762,8 @@ def interpolate_data(a: SceneData, b: SceneData, h):
         # (Only where the clamps move as well: a cantilever's homotopy is the load's alone.)
         moves = jnp.any(jnp.stack([jnp.any(x != y) for x, y in ((a.p0, b.p0), (a.t0, b.t0), (a.e0, b.e0),
                                                                 (a.p1, b.p1), (a.t1, b.t1), (a.e1, b.e1))]))
-        loads_first = jnp.any(a.q != b.q) & moves
+        changes = jnp.any(a.q != b.q) if a.tip is None or b.tip is None else jnp.any(a.q != b.q) | jnp.any(a.tip != b.tip)
+        loads_first = changes & moves
         h_load = jnp.where(loads_first, jnp.minimum(1.0, 2.0 * h), h)
         h = jnp.where(loads_first, jnp.maximum(0.0, 2.0 * h - 1.0), h)
     p0, t0, e0 = interpolate_pose(a.p0, a.t0, a.e0, b.p0, b.t0, b.e0, h)
@@ -778,7 +779,8 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     lam = b.stretching if a.stretching is None or b.stretching is None else a.stretching + h * (b.stretching - a.stretching)
     # (The distributed load linearly, from zero at the default start.)
     q = b.q if a.q is None or b.q is None else (1 - h_load) * a.q + h_load * b.q
-    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q)
+    tip = b.tip if a.tip is None or b.tip is None else (1 - h_load) * a.tip + h_load * b.tip
+    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q, tip)
     return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 
 

@@ -78,8 +78,10 @@ def _batched_scene(scene: Scene, fields: dict) -> tuple[Scene, Scene]:
     else:
         q, q_axis = (None if q is None else jnp.asarray(q, float)), None
     g = None if scene.gravity is None else jnp.asarray(scene.gravity, float)
-    for obj, vals in ((batched, (strip, *clamps, q, g)), (in_axes, (strip_axes, *clamp_axes, q_axis, None))):
-        for name, v in zip(("strip", "start", "end", "distributed_load", "gravity"), vals):
+    points = jax.tree.map(lambda x: jnp.asarray(x, float), tuple(scene.point_loads))
+    point_axes = jax.tree.map(lambda x: None, points)
+    for obj, vals in ((batched, (strip, *clamps, q, g, points)), (in_axes, (strip_axes, *clamp_axes, q_axis, None, point_axes))):
+        for name, v in zip(("strip", "start", "end", "distributed_load", "gravity", "point_loads"), vals):
             object.__setattr__(obj, name, v)
     return batched, in_axes
 
@@ -363,7 +365,7 @@ def _validate_members(scene: Scene, arrays: dict, m: int) -> list[Scene]:
                 cv = {f.name: arrays.get(f"{owner}_{f.name}", [getattr(c, f.name)] * m)[i] for f in dataclasses.fields(c)}
                 clamps.append(Clamp(**{k: np.asarray(v, float) for k, v in cv.items()}))
             q = arrays["distributed_load"][i] if "distributed_load" in arrays else scene.distributed_load
-            members.append(Scene(strip, *clamps, distributed_load=q, gravity=scene.gravity))
+            members.append(Scene(strip, *clamps, distributed_load=q, gravity=scene.gravity, point_loads=scene.point_loads))
         except InvalidSceneError as e:
             raise InvalidSceneError(f"sweep member {i}: {e}") from None
     return members

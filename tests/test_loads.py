@@ -3,6 +3,7 @@ forms (small loads) and a shooting solution of its large deflection (``reference
 the reactions' balance, the Darboux formulation against the planar reduction, derivatives in the
 load against central differences, vmap against a loop, and bad input."""
 
+import dataclasses
 import math
 
 import jax
@@ -193,12 +194,13 @@ def test_sweep_over_the_load_equals_a_loop():
 def test_scene_file_round_trip_with_a_free_end_and_a_load(tmp_path):
     """[end] free = true and [loads] distributed = [...] are read and written back; the clamp's
     keys beside free = true are refused in one line."""
-    scene = cantilever(3.0)
+    scene = dataclasses.replace(cantilever(3.0), point_loads=(js.PointLoad(1.0, [0.0, 0.0, -0.5]),))
     path = tmp_path / "cantilever.toml"
     js.save_scene(scene, path)
     back, _ = js.load_scene(path)
-    assert back.end is None
+    assert back.end is None and len(back.point_loads) == 1
     np.testing.assert_array_equal(np.asarray(back.distributed_load), np.asarray(scene.distributed_load))
+    np.testing.assert_array_equal(np.asarray(back.point_loads[0].force), [0.0, 0.0, -0.5])
     text = path.read_text().replace("free = true", "free = true\nposition = [1.0, 0.0, 0.0]")
     path.write_text(text)
     with pytest.raises(js.InvalidSceneError, match="free = true is a free end") as info:
@@ -306,3 +308,38 @@ def test_cli_solves_a_free_end_and_refuses_its_path(tmp_path, capsys):
     assert cli.main(["path", str(scene_file), "--out", str(bad), "--end-position", "0.5", "0", "0", "--steps", "2"]) != 0
     err = capsys.readouterr().err.strip()
     assert "the end is free" in err and "\n" not in err and not bad.exists()
+
+
+def _tip_loaded(P, qbar=0.0):
+    return js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B] if qbar else None,
+                    point_loads=[js.PointLoad(1.0, [0.0, 0.0, -P * B])])
+
+
+def test_point_force_at_the_free_end():
+    """A dead force P at the free end: small P L^2 / B = 1e-4 gives the linear tip deflection
+    P L^3 / (3B) and rotation P L^2 / (2B) to 1e-8; P L^2 / B = 5 with the weight q L^3 / B = 10
+    matches the shooting solution (tip to 1e-8 L, potential to 1e-8); the start clamp carries
+    P + q L."""
+    small = js.solve(_tip_loaded(1e-4))
+    assert small.converged and small.stats["formulation"] == "planar"
+    np.testing.assert_allclose(tip(small)[2], -1e-4 / 3, rtol=1e-8)
+    np.testing.assert_allclose(tip_angle(small), -1e-4 / 2, rtol=1e-8)
+    ref = loaded_cantilever(10.0, tip=5.0)
+    sol = js.solve(_tip_loaded(5.0, qbar=10.0))
+    x = tip(sol)
+    np.testing.assert_allclose([x[0], x[2]], ref.tip, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(float(sol.stats["potential"]) / B, ref.potential, rtol=1e-8)
+    np.testing.assert_allclose(np.asarray(sol.reactions.start.force)[2], 15.0 * B, rtol=1e-8)
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: js.Scene(STRIP, START, None, point_loads=[js.PointLoad(0.5, [0.0, 0.0, -1.0])]), "only the free end"),
+    (lambda: js.Scene(STRIP, START, js.Clamp([0.5, 0, 0], [1, 0, 0], [0, 1, 0]),
+                      point_loads=[js.PointLoad(1.0, [0.0, 0.0, -1.0])]), "carried by the clamp"),
+    (lambda: js.PointLoad(1.0, [0.0, 0.0, -1.0], moment=[0.0, 1.0, 0.0]), "point moments are not supported"),
+    (lambda: js.PointLoad(1.0, [0.0, float("nan"), 0.0]), "must be finite"),
+])
+def test_bad_point_loads_are_refused_in_one_line(build, message):
+    with pytest.raises(js.InvalidSceneError, match=message) as info:
+        build()
+    assert "\n" not in str(info.value)
