@@ -84,6 +84,27 @@ def cantilever_table():
     return rows, linear
 
 
+def tip_rows():
+    """Point forces at the free end, with and without the weight, against the shooting solution."""
+    rows = ["| P L²/B | q L³/B | model | tip x error / L | tip z error / L | potential rel. error | start clamp force / (P + q L) |",
+            "|---|---|---|---|---|---|---|"]
+    for P, qbar in ((1e-4, 0.0), (5.0, 0.0), (5.0, 10.0)):
+        ref = loaded_cantilever(qbar, tip=P)
+        for model in (None, js.Model()):
+            if model is not None and (P, qbar) != (5.0, 10.0):
+                continue
+            scene = js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B] if qbar else None,
+                             point_loads=[js.PointLoad(1.0, [0.0, 0.0, -P * B])])
+            sol = js.solve(scene, model=model)
+            x, _ = _tip(sol)
+            pot = float(sol.stats["potential"]) / B
+            fz = float(np.asarray(sol.reactions.start.force)[2]) / B
+            rows.append(f"| {P:g} | {qbar:g} | {sol.stats['formulation']} | {abs(x[0] - ref.tip[0]):.1e} | "
+                        f"{abs(x[2] - ref.tip[1]):.1e} | {abs(pot - ref.potential) / abs(ref.potential):.1e} | "
+                        f"{fz / (P + qbar):.12f} |")
+    return rows
+
+
 def ipopt_row():
     scene = cantilever(30.0)
     newton = js.solve(scene)
@@ -163,6 +184,7 @@ def main(out_dir="docs"):
     os.makedirs(os.path.join(out_dir, "figures"), exist_ok=True)
     t0 = time.time()
     cant, linear = cantilever_table()
+    tips = tip_rows()
     ltb_rows, ltb = buckling()
     cable, qbar = hanging_cable(out_dir)
     ipopt = ipopt_row()
@@ -175,7 +197,10 @@ A scene carries a uniform dead load per unit length along the whole strip,
 `js.Scene(strip, start, end, distributed_load=[qx, qy, qz])` (world axes, N/m for SI input), or
 its own weight: `js.Strip(..., density=rho)` with `js.Scene(..., gravity=[0, 0, -9.81])` is the
 load ρ h b g (the two add where both are given).  Its end may be free: `end=None` makes a
-cantilever.  The
+cantilever, which can carry dead point forces at its end,
+`point_loads=[js.PointLoad(arc_length=L, force=[fx, fy, fz])]` (a point force at an interior arc
+length, and point moments, are refused: the curvature's slope jumps at a point force, which the
+uniform knots do not resolve).  The
 equilibrium is then a stationary point of the total potential
 
     Π = E_bending − ∫₀ᴸ q · (γ(s) − start.position) ds,
@@ -238,6 +263,11 @@ formulation (`model=js.Model()`) integrates its load along the frame:
 
 {linear}
 
+With point forces at the free end (`point_loads`), against the same shooting with
+B θ'' = (q (L − s) + P) cos θ:
+
+{chr(10).join(tips)}
+
 {ipopt}
 
 ## Lateral–torsional buckling of a ribbon on its edge
@@ -260,8 +290,8 @@ found from the stability eigenvalue.
 
 ## What is not there yet
 
-Point forces and moments at interior arc lengths, and clips (interior clamps), need knots at
-their arc lengths (the curvature's derivative jumps there) and are not implemented.
+Point forces at interior arc lengths, point moments, and clips (interior clamps) need knots at
+their arc lengths (the curvature or its slope jumps there) and are not implemented.
 """
     _atomic_write_text(os.path.join(out_dir, "loads.md"), page)
     print(page)
