@@ -343,3 +343,21 @@ def test_bad_point_loads_are_refused_in_one_line(build, message):
     with pytest.raises(js.InvalidSceneError, match=message) as info:
         build()
     assert "\n" not in str(info.value)
+
+
+def test_a_load_out_of_the_bending_plane_takes_the_full_model():
+    """The planar reduction is chosen only where every load lies in the bending plane: a load, a
+    weight or a point force along the width direction makes the scene 3D (the plan, without a
+    solve)."""
+    from jaxstrip._plan import plan
+
+    strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3, density=1000.0)
+    side = [0.0, 1.0, 0.0]
+    for scene, planar in [
+        (js.Scene(strip, START, None, distributed_load=[0.0, 0.0, -1.0]), True),
+        (js.Scene(strip, START, None, distributed_load=side), False),
+        (js.Scene(strip, START, None, gravity=[0.0, 0.0, -9.81]), True),
+        (js.Scene(strip, START, None, gravity=[0.0, -9.81, 0.0]), False),
+        (js.Scene(strip, START, None, point_loads=[js.PointLoad(1.0, side)]), False),
+    ]:
+        assert (plan(scene).problem.formulation == "planar") == planar, scene
