@@ -351,8 +351,6 @@ class DarbouxProblem:
             c, load = self._end_terms(*self._placed(R, p, d), d)
             if X is not None:
                 load = load + self._distributed_work(X, d)
-            if self.loads.tip:
-                load = load - jnp.dot(d.tip, self._placed(R, p, d)[1])
             return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
 
         return f
@@ -424,27 +422,23 @@ class DarbouxProblem:
 
     def _end_terms(self, F1, x1, data):
         """The end conditions and the load potential of the end pose (F1, x1) in the scene's axes
-        (``_clamps.end_terms``); none at a free end."""
+        (``_clamps.end_terms``); at a free end no conditions, and the point forces' -F . x1."""
         if self.loads.free_end:
-            return jnp.zeros((0,), x1.dtype), jnp.zeros((), x1.dtype)
+            load = -jnp.dot(data.tip, x1) if self.loads.tip else jnp.zeros((), x1.dtype)
+            return jnp.zeros((0,), x1.dtype), load
         return end_terms(F1, x1, data, self.loaded)
 
     def load_potential(self, z, data):
         """Potential of the loads (units B / L): the dead end force's -f . gamma(1) under load
-        control and the distributed load's -q . int_0^1 gamma ds (zero without loads).
+        control or the point forces' at a free end, and the distributed load's
+        -q . int_0^1 gamma ds (zero without loads).
 
         gamma in the scene's axes, so that a translation of the start clamp moves it (the start
         clamp's reaction then balances the load)."""
         out = jnp.zeros((), z.dtype)
-        if self.loaded:
+        if self.loaded or self.loads.tip:
             out = out + self._end_terms(*self.end_pose(self.expand(z), data), data)[1]
-        return out + self.distributed_potential(z, data) + self.tip_potential(z, data)
-
-    def tip_potential(self, z, data):
-        """-F . gamma(1) of the point forces at the free end (units B / L; zero without)."""
-        if not self.loads.tip:
-            return jnp.zeros((), z.dtype)
-        return -jnp.dot(data.tip, self.end_pose(self.expand(z), data)[1])
+        return out + self.distributed_potential(z, data)
 
     def distributed_potential(self, z, data):
         """-q . int_0^1 gamma ds (units B / L), by Gauss-Legendre quadrature on every integration
@@ -538,10 +532,7 @@ class DarbouxProblem:
 
     def end_values(self, z, data):
         """The end conditions and the load potential (``constraints``, ``load_potential``)."""
-        F1, x1 = self.end_pose(self.expand(z), data)
-        c, load = self._end_terms(F1, x1, data)
-        if self.loads.tip:
-            load = load - jnp.dot(data.tip, x1)
+        c, load = self._end_terms(*self.end_pose(self.expand(z), data), data)
         return c, load + self.distributed_potential(z, data)
 
     def objective_from(self, z, data, lam, mu, c, load=None):
@@ -601,7 +592,7 @@ class DarbouxProblem:
         lam . c + load potential (n_free, n_free) (with mu also the end part's gradient), from the
         second variation of the product of step transforms (``Kinematics.end_derivatives``, with
         the end conditions in the end pose, ``_end_conditions``)."""
-        if self.loads.free_end:  # (no end conditions)
+        if self.loads.free_end and not self.loads.tip:  # (no end conditions, no load on the end pose)
             N = self.n_free
             out = (jnp.zeros((0,), z.dtype), jnp.zeros((0, N), z.dtype), jnp.zeros((N, N), z.dtype))
             return out if mu is None else out + (jnp.zeros((N,), z.dtype),)
@@ -689,11 +680,10 @@ class DarbouxProblem:
     def _load_derivatives(self, z, data):
         """Gradient and Hessian of ``distributed_potential`` (autodiff through the integration;
         zeros without a distributed load)."""
-        if not (self.loads.distributed or self.loads.tip):
+        if not self.loads.distributed:
             N = self.n_free
             return jnp.zeros((N,), z.dtype), jnp.zeros((N, N), z.dtype)
-        f = lambda zz, d: self.distributed_potential(zz, d) + self.tip_potential(zz, d)  # noqa: E731
-        return jax.grad(f)(z, data), jax.hessian(f)(z, data)
+        return jax.grad(self.distributed_potential)(z, data), jax.hessian(self.distributed_potential)(z, data)
 
     def _energy_derivatives(self, z, data):
         """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the

@@ -50,6 +50,16 @@ def _as_float(value, name, shape=()):
     return arr
 
 
+def _scene_vector(value, name, hint=None):
+    """A scene's 3-vector field as float64 (``_as_float``), refused in one line where it is not
+    finite (concrete values only); ``hint`` says what the field is."""
+    v = _as_float(value, f"scene {name}", (3,))
+    if _concrete(v) and not np.all(np.isfinite(np.asarray(v, dtype=np.float64))):
+        raise InvalidSceneError(f"scene {name} must be finite, got {np.asarray(v).tolist()}"
+                                + (f" ({hint})" if hint else ""))
+    return v
+
+
 def _concrete(*values):
     """True when every value is a concrete numeric array we can validate on the host."""
     for v in values:
@@ -288,33 +298,23 @@ class Scene:
             raise InvalidSceneError("end_force puts an end clamp under load control and needs end=Clamp(...); a free end "
                                     "(end=None) takes no end_force")
         if self.distributed_load is not None:
-            q = _as_float(self.distributed_load, "scene distributed_load", (3,))
-            object.__setattr__(self, "distributed_load", q)
-            if _concrete(q) and not np.all(np.isfinite(np.asarray(q, dtype=np.float64))):
-                raise InvalidSceneError(f"scene distributed_load must be finite, got {np.asarray(q).tolist()} "
-                                        "(a force per unit length in world axes, e.g. [0, 0, -rho g h b])")
+            object.__setattr__(self, "distributed_load", _scene_vector(
+                self.distributed_load, "distributed_load", "a force per unit length in world axes, e.g. [0, 0, -rho g h b]"))
         if self.gravity is not None:
-            g = _as_float(self.gravity, "scene gravity", (3,))
-            object.__setattr__(self, "gravity", g)
-            if _concrete(g) and not np.all(np.isfinite(np.asarray(g, dtype=np.float64))):
-                raise InvalidSceneError(f"scene gravity must be finite, got {np.asarray(g).tolist()} "
-                                        "(an acceleration in world axes, e.g. [0, 0, -9.81])")
+            object.__setattr__(self, "gravity", _scene_vector(
+                self.gravity, "gravity", "an acceleration in world axes, e.g. [0, 0, -9.81]"))
             if isinstance(self.strip, Strip) and _concrete(self.strip.density) and not float(self.strip.density) > 0:
                 raise InvalidSceneError("scene gravity needs the strip's mass: give Strip(density=...) (mass per unit "
                                         "volume), or a load per unit length as distributed_load=")
         if self.end is None:
             return  # (a free end: nothing to reach)
         if self.end_force is not None:
-            force = _as_float(self.end_force, "scene end_force", (3,))
+            force = _scene_vector(self.end_force, "end_force")
             object.__setattr__(self, "end_force", force)
-            if _concrete(force):
-                f = np.asarray(force, dtype=np.float64)
-                if not np.all(np.isfinite(f)):
-                    raise InvalidSceneError(f"scene end_force must be finite, got {f.tolist()}")
-                if not np.linalg.norm(f) > 0:
-                    raise InvalidSceneError(
-                        "scene end_force is zero: give a nonzero force (its direction is the line the "
-                        "end clamp slides along), or end_force=None for an ordinary clamp")
+            if _concrete(force) and not np.linalg.norm(np.asarray(force, dtype=np.float64)) > 0:
+                raise InvalidSceneError(
+                    "scene end_force is zero: give a nonzero force (its direction is the line the "
+                    "end clamp slides along), or end_force=None for an ordinary clamp")
         leaves = [self.strip.length, self.start.position, self.end.position]
         if self.end_force is not None:
             leaves.append(self.end_force)

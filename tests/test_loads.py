@@ -361,3 +361,23 @@ def test_a_load_out_of_the_bending_plane_takes_the_full_model():
         (js.Scene(strip, START, None, point_loads=[js.PointLoad(1.0, side)]), False),
     ]:
         assert (plan(scene).problem.formulation == "planar") == planar, scene
+
+
+def test_point_force_derivatives_through_the_end_pose_equal_autodiff():
+    """A point force at the free end is a load on the end pose: its gradient and Hessian come from
+    the structured second variation of the end pose (no end conditions), and equal autodiff of
+    the objective through the integrator."""
+    from jaxstrip._darboux import make_darboux_problem
+    from jaxstrip._loads import loads_of
+    from jaxstrip._problem import scene_data
+
+    scene = js.Scene(STRIP, START, None, point_loads=[js.PointLoad(1.0, [0.3 * B, -0.2 * B, -5 * B])])
+    problem = make_darboux_problem(js.Discretisation(), js.Model(), loads=loads_of(scene))
+    data = scene_data(scene)
+    z = jnp.asarray(np.random.default_rng(1).normal(size=problem.n_free)) * 0.3
+    g, c, H, C = problem.derivatives(z, data, jnp.zeros(0), 10.0)
+    assert c.shape == (0,) and C.shape == (0, problem.n_free)
+    g_ad = jax.grad(problem.objective)(z, data, jnp.zeros(0), 10.0)
+    H_ad = jax.hessian(problem.lagrangian)(z, data, jnp.zeros(0))
+    np.testing.assert_allclose(g, g_ad, rtol=0, atol=1e-12 * np.abs(g_ad).max())
+    np.testing.assert_allclose(H, H_ad, rtol=0, atol=1e-12 * np.abs(H_ad).max())
