@@ -450,13 +450,9 @@ class DarbouxProblem:
     def _load_positions_local(self, control, data):
         """The centre line at the load's quadrature points, in the start clamp's axes (its frame
         integrated from the identity at the origin): the node below each point, then a partial
-        Magnus step (``Kinematics.poses_at``, with the basis tables built once)."""
-        k, a = control
-        F, x = self.node_poses(control, self._at_origin(data))
-        B = jnp.asarray(self.load_basis)
-        _, p = self._steps(B @ k, B @ a, data.kg0, jnp.asarray(self.load_h)[:, None])
-        j = np.asarray(self.load_step)
-        return x[j] + jnp.einsum("mij,mj->mi", F[j], p)
+        Magnus step (``Kinematics.partial_poses``, with the basis tables built once)."""
+        return self.kinematics.partial_poses(control, self._at_origin(data), np.asarray(self.load_step),
+                                             jnp.asarray(self.load_h), jnp.asarray(self.load_basis))[1]
 
     @staticmethod
     def _at_origin(data):

@@ -217,7 +217,7 @@ def scene_from_dict(doc: dict):
     else:
         end = _clamp("end", {k: v for k, v in end_t.items() if k != "free"})
     force = None
-    if "force" in end_t and not free:
+    if "force" in end_t:  # (beside free = true refused above)
         force = _vector("end", "force", end_t["force"])
     distributed = gravity = None
     points = []
@@ -397,7 +397,7 @@ def save_scene(scene: Scene, path, options: dict | None = None):
     for table, values in doc.items():
         # (Lists of tables, [loads] point, as arrays of tables after their table's own keys.)
         plain = {k: v for k, v in values.items() if not (isinstance(v, list) and v and isinstance(v[0], dict))}
-        if plain or len(plain) == len(values):
+        if plain or not values:
             lines.append(f"[{table}]")
             lines.extend(f"{k} = {_toml_value(v)}" for k, v in plain.items())
             lines.append("")

@@ -219,14 +219,19 @@ class Kinematics:
     def poses_at(self, control, data, s):
         """Frames (m, 3, 3) and positions (m, 3) at arc lengths s (m,) in [0, 1]: the pose at the
         integration node below s, then one partial Magnus step."""
-        k, a = control
         N = self.n_steps
-        F, x = self.node_poses(control, data)
         j = jnp.clip(jnp.floor(s * N).astype(int), 0, N - 1)
         s0 = j / N
         hs = s - s0
         nodes = s0[:, None] + hs[:, None] * jnp.asarray(MAGNUS_NODES)[None, :]
-        B = evaluate_basis(self.basis, nodes, 0)  # (m, 3, n)
+        return self.partial_poses(control, data, j, hs, evaluate_basis(self.basis, nodes, 0))
+
+    def partial_poses(self, control, data, j, hs, B):
+        """Poses at the points s = j / N + hs (hs < 1 / N): the pose at integration node j, then one
+        Magnus step of length hs, from the basis values B (m, 3, n) at its Magnus nodes (a static
+        table where the points are fixed)."""
+        k, a = control
+        F, x = self.node_poses(control, data)
         R, p = self._steps(B @ k, B @ a, data.kg0, hs[:, None])
         Fj = F[j]
         return small_matmul(Fj, R), x[j] + small_matvec(Fj, p)

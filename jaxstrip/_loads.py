@@ -37,12 +37,14 @@ class Loads:
     does not recompile; a load where there was none, or a free end, does).
 
     free_end: the end at s = 1 is free (``Scene(end=None)``): no end conditions.
-    distributed: a uniform dead load along the strip (``Scene(distributed_load=...)``).
+    distributed: a uniform dead load along the strip (``Scene(distributed_load=...)`` or the
+      weight, ``Scene(gravity=...)``).
+    tip: dead point forces at the free end (``Scene(point_loads=...)``).
     """
 
     free_end: bool = False
     distributed: bool = False
-    tip: bool = False  # dead point forces at the free end (``Scene(point_loads=...)``)
+    tip: bool = False
 
     @property
     def any(self) -> bool:
@@ -54,15 +56,14 @@ NO_LOADS = Loads()
 
 def loads_of(scene) -> Loads:
     """The static load layout of a scene."""
-    distributed = (getattr(scene, "distributed_load", None) is not None or getattr(scene, "gravity", None) is not None)
-    return Loads(free_end=scene.end is None, distributed=distributed, tip=bool(getattr(scene, "point_loads", ())))
+    return Loads(free_end=scene.end is None, distributed=scene.distributed_load is not None or scene.gravity is not None,
+                 tip=bool(scene.point_loads))
 
 
 def distributed_load(scene):
     """The scene's uniform load per unit length (3,), ``distributed_load`` plus the strip's weight
     rho h b g under ``gravity``; None without either."""
-    q = getattr(scene, "distributed_load", None)
-    g = getattr(scene, "gravity", None)
+    q, g = scene.distributed_load, scene.gravity
     if g is not None:
         st = scene.strip
         w = st.density * st.thickness * st.width * jnp.asarray(g, float)

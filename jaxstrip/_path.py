@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._geometry import clamp_frame, interpolate_pose
+from ._problem import scene_data
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Solution
 from ._solve import solve
@@ -124,8 +125,6 @@ SWITCH_DISPLACEMENT = 1e-2
 def _switched(sol: Solution, kw) -> Solution | None:
     """A stable equilibrium reached from the unstable ``sol`` displaced along its critical mode
     (either sign: the first that converges to a stable state), or None."""
-    from ._problem import scene_data  # (a host-side helper of path, not of the solver)
-
     if sol.hessian is None or sol.constraint_jacobian is None:
         return None
     problem = sol.meta.problem
@@ -143,6 +142,13 @@ def _switched(sol: Solution, kw) -> Solution | None:
         if other.converged and bool(other.stats["stable"]):
             return other
     return None
+
+
+def _crossing(prev: Solution, sol: Solution, i: int):
+    """The stability measures (a, b) at step i - 1 and step i and, where they differ in sign, the
+    step where their linear interpolation crosses zero (None otherwise, or at the first step)."""
+    a, b = stability_measure(prev), stability_measure(sol)
+    return a, b, (i - 1 + a / (a - b) if i > 0 and a * b < 0 else None)
 
 
 def _shape_jump(a: Solution, b: Solution, n=101):
@@ -225,8 +231,8 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
                 and not bool(sol.stats["stable"]):
             other = _switched(sol, kw)
             if other is not None:
-                a, b = stability_measure(prev), stability_measure(sol)
-                at = f", crossing zero near step {i - 1 + a / (a - b):.3f}" if i > 0 and a * b < 0 else ""
+                a, b, x = _crossing(prev, sol, i)
+                at = "" if x is None else f", crossing zero near step {x:.3f}"
                 events.append(PathEvent(i, "branch switch", (
                     f"step {i}: the equilibrium followed from step {i - 1 if i else 'init'} is not stable (stability "
                     f"eigenvalue {a:.3g} -> {b:.3g} B/L{at}); displaced along its critical mode it settles on a "
@@ -235,9 +241,8 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
                 sol = other
         if sol.converged:
             if prev is not None and bool(prev.stats["stable"]) != bool(sol.stats["stable"]):
-                a, b = stability_measure(prev), stability_measure(sol)
-                at = (f"; it crosses zero near step {i - 1 + a / (a - b):.3f} (linear interpolation)"
-                      if i > 0 and a * b < 0 else "")
+                a, b, x = _crossing(prev, sol, i)
+                at = "" if x is None else f"; it crosses zero near step {x:.3f} (linear interpolation)"
                 events.append(PathEvent(i, "stability change", (
                     f"the equilibrium is {'stable' if bool(sol.stats['stable']) else 'not stable'} at "
                     f"step {i} and was {'stable' if bool(prev.stats['stable']) else 'not stable'} at "

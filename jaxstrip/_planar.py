@@ -81,9 +81,9 @@ def is_planar(scene) -> bool:
         t1, e1 = frame(scene.end)
         d = (np.asarray(scene.end.position, float) - np.asarray(scene.start.position, float)) / float(scene.strip.length)
         off = max(abs(float(np.dot(d, e0))), abs(float(np.dot(t1, e0))), float(np.max(np.abs(e1 - e0))))
-    # An end force (load control) and a distributed load must lie in the plane too.
-    forces = [getattr(scene, "end_force", None), getattr(scene, "distributed_load", None), getattr(scene, "gravity", None)]
-    forces += [pl.force for pl in getattr(scene, "point_loads", ())]
+    # Every load must lie in the plane too: an end force (load control), a distributed load, the
+    # weight, point forces.
+    forces = [scene.end_force, scene.distributed_load, scene.gravity] + [pl.force for pl in scene.point_loads]
     for force in forces:
         if force is not None and np.linalg.norm(np.asarray(force, float)) > 0:
             force = np.asarray(force, float)
@@ -275,22 +275,19 @@ class PlanarProblem:
         return jnp.stack([X1 - X, Z1 - Z, jnp.sin(theta1 - theta_end)])
 
     def load_potential(self, z, data):
-        """-f . gamma(1), with gamma(1) = p0 + X1 t0 + Z1 eta0 (see ``DarbouxProblem``), under load
-        control, and the distributed load's -q . int_0^1 gamma ds (``_loads.py``: closed form in
-        theta, int gamma = p0 + int (1 - s) t ds)."""
+        """-f . gamma(1), with gamma(1) = p0 + X1 t0 + Z1 eta0 (see ``DarbouxProblem``), of the end
+        force under load control or of the point forces at a free end, and the distributed load's
+        -q . int_0^1 gamma ds (``_loads.py``: closed form in theta, int gamma = p0 + int (1 - s) t ds)."""
         out = jnp.zeros((), z.dtype)
         eta0 = jnp.cross(data.t0, data.e0)
-        if self.loaded:
+        if self.loaded or self.loads.tip:  # (one or the other: a clamped end or a free one)
             X1, Z1, _ = self._end(z)
-            out = out - jnp.dot(data.f1, data.p0 + X1 * data.t0 + Z1 * eta0)
+            out = out - jnp.dot(data.f1 if self.loaded else data.tip, data.p0 + X1 * data.t0 + Z1 * eta0)
         if self.loads.distributed:
             theta = jnp.asarray(self.quad_integral) @ z
             v = jnp.asarray(self.load_weight)
             centroid = data.p0 + jnp.dot(v, jnp.cos(theta)) * data.t0 + jnp.dot(v, jnp.sin(theta)) * eta0
             out = out - jnp.dot(data.q, centroid)
-        if self.loads.tip:
-            X1, Z1, _ = self._end(z)
-            out = out - jnp.dot(data.tip, data.p0 + X1 * data.t0 + Z1 * eta0)
         return out
 
     def kkt_terms(self, z, lam, data, hessian=True):

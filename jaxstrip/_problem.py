@@ -65,9 +65,8 @@ class SceneData:
     stretching: jax.Array = None
     nu: jax.Array = None
     # The uniform dead load per unit length, q L^3 / B in world axes (zero without one; read only
-    # by problems that carry it, ``_loads.Loads``).  For a free end (``Scene(end=None)``) p1, t1,
-    # e1 are the unbent strip's end pose (start tangent, start width direction), never read as
-    # conditions.
+    # by problems that carry it, ``_loads.Loads``).  (For a free end, ``Scene(end=None)``, p1, t1
+    # and e1 are the unbent strip's end pose, never read as conditions.)
     q: jax.Array = None
     # The dead point force at the free end, F L^2 / B (the sum of ``Scene.point_loads``; zero without).
     tip: jax.Array = None
@@ -94,9 +93,7 @@ def scene_data(scene: Scene) -> SceneData:
         t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
         p1 = (jnp.asarray(scene.end.position, float) - p0) / L
     load = distributed_load(scene)
-    points = getattr(scene, "point_loads", ())
-    tip = (sum((jnp.asarray(pl.force, float) for pl in points), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
-           if points else jnp.zeros(3))
+    tip = sum((jnp.asarray(pl.force, float) for pl in scene.point_loads), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
     q = jnp.zeros(3) if load is None else jnp.asarray(load, float) * L**3 / scene.strip.bending_stiffness
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)

@@ -112,11 +112,12 @@ def elastica_second_variation(el: Elastica, n: int = 2000, count: int = 3):
 @dataclasses.dataclass(frozen=True)
 class Cantilever:
     """A planar cantilever of unit length and unit bending stiffness under a uniform dead load q
-    per unit length, downwards (-z), clamped at the origin along +x, free at s = 1.
+    per unit length and a dead force P at its free end, both downwards (-z), clamped at the origin
+    along +x, free at s = 1.
 
     theta(s) is the tangent angle from +x towards +z (negative: the strip hangs down).
-    ``potential`` is (1/2) int theta'^2 ds - int q . gamma ds = (1/2) int theta'^2 + q int z ds;
-    ``tip`` the end position (x, z) and ``tip_angle`` theta(1)."""
+    ``potential`` is (1/2) int theta'^2 ds minus the loads' work, (1/2) int theta'^2 + q int z ds
+    + P z(1); ``tip`` the end position (x, z) and ``tip_angle`` theta(1)."""
 
     load: float
     tip: np.ndarray
