@@ -30,6 +30,12 @@ A scene file has three required tables and three optional ones::
     arc_length = 1.0
     force = [0.0, 0.0, -0.01]
 
+    [[clips]]                    # optional, repeatable: Scene.clips, in increasing arc length
+    arc_length = 0.5
+    position = [0.4, 0.0, 0.1]
+    tangent = [1.0, 0.0, 0.0]
+    width_direction = [0.0, 1.0, 0.0]
+
     [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
     method = "newton"
 
@@ -51,17 +57,14 @@ import json
 import math
 import os
 import tempfile
-import tomllib
 
 import numpy as np
 
+from ._input import MIN_SAMPLES, read_scene_document
 from ._version import __version__
-from ._scene import CONSTRAINTS, METHODS, Clamp, Discretisation, InvalidSceneError, Model, PointLoad, Scene, Strip
+from ._scene import CONSTRAINTS, METHODS, Clamp, Clip, Discretisation, InvalidSceneError, Model, PointLoad, Scene, Strip
 
 __all__ = ["load_scene", "save_scene", "write_result", "read_result", "MIN_SAMPLES"]
-
-#: RESULT.json always holds at least this many arc-length samples.
-MIN_SAMPLES = 101
 
 _STRIP_REQUIRED = ("length", "width", "thickness", "youngs_modulus", "poisson_ratio")
 _STRIP_OPTIONAL = ("reference_curvature", "density")
@@ -69,6 +72,7 @@ _CLAMP_KEYS = ("position", "tangent", "width_direction")
 _END_OPTIONAL = ("force", "free")  # Scene.end_force; free = true: Scene(end=None)
 _LOAD_KEYS = ("distributed", "gravity", "point")  # Scene.distributed_load, Scene.gravity, Scene.point_loads
 _POINT_KEYS = ("arc_length", "force")  # a PointLoad
+_CLIP_KEYS = ("arc_length",) + _CLAMP_KEYS  # a Clip
 _SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
 _MODEL_KEYS = ("width_term", "clamp_ruling")
 _TABLES = {
@@ -78,6 +82,7 @@ _TABLES = {
     "loads": _LOAD_KEYS,
     "solver": _SOLVER_KEYS,
     "model": _MODEL_KEYS,
+    "clips": _CLIP_KEYS,
 }
 _REQUIRED_TABLES = ("strip", "start", "end")
 _OPTION_KEYS = ("method", "tol", "constraints", "model", "discretisation")
@@ -187,7 +192,11 @@ def scene_from_dict(doc: dict):
                 raise InvalidSceneError(f"unknown table [{name}]; allowed tables: {', '.join(_TABLES)}")
             raise InvalidSceneError(
                 f"unknown top-level key {name!r}; keys belong in the tables {', '.join(_TABLES)}")
-        if not isinstance(value, dict):
+        if name == "clips":
+            if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+                raise InvalidSceneError("clips must be an array of tables: [[clips]] with arc_length, position, tangent, "
+                                        "width_direction")
+        elif not isinstance(value, dict):
             raise InvalidSceneError(f"[{name}] must be a table, got {type(value).__name__} {value!r}")
     missing = [t for t in _REQUIRED_TABLES if t not in doc]
     if missing:
@@ -239,9 +248,17 @@ def scene_from_dict(doc: dict):
                                             _vector("loads.point", "force", e["force"])))
                 except InvalidSceneError as err:
                     raise InvalidSceneError(f"[[loads.point]] {err}") from None
+    clips = []
+    for i, e in enumerate(doc.get("clips", [])):
+        _check_keys("clips", e, _CLIP_KEYS, _CLIP_KEYS)
+        try:
+            clips.append(Clip(_number("clips", "arc_length", e["arc_length"]),
+                              _clamp("clips", {k: v for k, v in e.items() if k != "arc_length"})))
+        except InvalidSceneError as err:
+            raise InvalidSceneError(f"[[clips]] number {i + 1}: {err}") from None
     try:
         scene = Scene(strip, start, end, end_force=force, distributed_load=distributed, gravity=gravity,
-                      point_loads=tuple(points))
+                      point_loads=tuple(points), clips=tuple(clips))
     except InvalidSceneError as e:
         raise InvalidSceneError(f"[end] {str(e).removeprefix('scene end_').removeprefix('scene ')}"
                                 if "end_force" in str(e) else str(e)) from None
@@ -300,17 +317,7 @@ def load_scene(path):
     FileNotFoundError / OSError when the file cannot be read.
     """
     path = os.fspath(path)
-    with open(path, "rb") as f:
-        raw = f.read()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise InvalidSceneError(f"{path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        msg = " ".join(str(e).split())
-        raise InvalidSceneError(f"{path}: malformed TOML: {msg}") from None
+    doc = read_scene_document(path)
     try:
         return scene_from_dict(doc)
     except InvalidSceneError as e:
@@ -364,6 +371,9 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
                           for pl in scene.point_loads]
     if loads:
         doc["loads"] = loads
+    if scene.clips:
+        doc["clips"] = [dict(arc_length=float(_host(c.arc_length)),
+                             **{k: _host(getattr(c.clamp, k)).tolist() for k in _CLAMP_KEYS}) for c in scene.clips]
     solver = {}
     if "method" in options:
         solver["method"] = str(options["method"])
@@ -395,6 +405,12 @@ def save_scene(scene: Scene, path, options: dict | None = None):
     doc = scene_to_dict(scene, options)
     lines = ["# jaxstrip scene", ""]
     for table, values in doc.items():
+        if isinstance(values, list):  # a top-level array of tables ([[clips]])
+            for entry in values:
+                lines.append(f"[[{table}]]")
+                lines.extend(f"{k} = {_toml_value(v)}" for k, v in entry.items())
+                lines.append("")
+            continue
         # (Lists of tables, [loads] point, as arrays of tables after their table's own keys.)
         plain = {k: v for k, v in values.items() if not (isinstance(v, list) and v and isinstance(v[0], dict))}
         if plain or not values:
@@ -440,10 +456,12 @@ def _plain(v):
 
 def result_dict(solution, n_samples: int = MIN_SAMPLES) -> dict:
     """The RESULT.json document for one (not batched) Solution."""
-    from ._solution import Solution  # (here: reading and writing scene files needs no solver)
+    from ._clips import ClippedSolution  # (here: reading and writing scene files needs no solver)
+    from ._solution import Solution
 
-    if not isinstance(solution, Solution):
+    if not isinstance(solution, (Solution, ClippedSolution)):
         raise TypeError(f"solution must be a jaxstrip Solution, got {type(solution).__name__}")
+    clipped = isinstance(solution, ClippedSolution)
     if np.ndim(solution.result) != 0:
         raise ValueError("write_result takes a single Solution, not a batch (vmap) of solutions")
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < MIN_SAMPLES:
@@ -456,7 +474,7 @@ def result_dict(solution, n_samples: int = MIN_SAMPLES) -> dict:
         "jaxstrip_version": __version__,
         "converged": converged,
         "reason": solution.reason,
-        "method": solution.meta.method,
+        "method": stats.get("method"),
         "energy": None,
         "iterations": stats.get("iterations"),
         "solve_time_s": stats.get("solve_time_s"),
@@ -476,6 +494,8 @@ def result_dict(solution, n_samples: int = MIN_SAMPLES) -> dict:
             end: {"force": _plain(getattr(r, end).force), "moment": _plain(getattr(r, end).moment)}
             for end in ("start", "end")
         }
+        if clipped:
+            doc["reactions"]["clips"] = [{"force": _plain(c.force), "moment": _plain(c.moment)} for c in r.clips]
     return doc
 
 
@@ -485,7 +505,8 @@ def write_result(solution, path, n_samples: int = MIN_SAMPLES):
     Keys: ``converged``, ``reason``, ``method``, ``energy``, ``iterations``, ``solve_time_s``,
     ``max_constraint_violation``, ``hessian_condition``, ``samples`` {``s``, ``position``,
     ``director``} at ``n_samples`` (>= 101) uniform arc lengths, ``reactions`` {``start``, ``end``:
-    {``force``, ``moment``}}, ``scene`` (the scene tables) and ``stats`` (every diagnostic as a
+    {``force``, ``moment``}, and with clips ``clips``: one {``force``, ``moment``} per clip},
+    ``scene`` (the scene tables) and ``stats`` (every diagnostic as a
     plain number or string).  For a solve that did not converge, ``energy``, ``samples`` and
     ``reactions`` are null: the last iterate is not an equilibrium.  Non-finite numbers are written
     as null (strict JSON).  Returns the document written.

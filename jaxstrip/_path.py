@@ -178,6 +178,9 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
+    if scene.clips:
+        raise InvalidSceneError("path does not take a scene with clips; follow the poses with js.solve(scene_k, "
+                                "init=previous) (a ClippedSolution warm-starts each span from its own)")
     if (end_poses is None) == (distributed_loads is None):
         raise InvalidSceneError("path follows either end_poses or distributed_loads; give one of the two")
     if end_poses is not None:

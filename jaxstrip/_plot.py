@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from ._clips import ClippedSolution
 from ._io import atomic_path
 from ._loads import distributed_load
 from ._solution import Solution, SolveError
@@ -60,7 +61,7 @@ def _save(fig, path, dpi=150):
 
 
 def _require_converged(solution, allow_unconverged):
-    if not isinstance(solution, Solution):
+    if not isinstance(solution, (Solution, ClippedSolution)):
         raise TypeError(f"expected a jaxstrip Solution, got {type(solution).__name__}")
     if np.ndim(solution.result) != 0:
         raise ValueError("plotting takes a single Solution, not a batch (vmap) of solutions")
@@ -74,10 +75,10 @@ def _energy_scale(solution):
 
 
 def _clamp_frames(solution):
-    """[(position, tangent, width direction, normal)] for the clamps (one for a free end),
-    orthonormalised."""
+    """[(position, tangent, width direction, normal)] for the clamps (one for a free end) and the
+    clips, orthonormalised."""
     out = []
-    for c in (solution.scene.start, solution.scene.end):
+    for c in (solution.scene.start, solution.scene.end) + tuple(c.clamp for c in solution.scene.clips):
         if c is None:  # (a free end)
             continue
         p = np.asarray(c.position, float)
@@ -162,7 +163,8 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
-    ax.legend(loc="upper left", fontsize="small", title="clamp frames and loads")
+    ax.legend(loc="upper left", fontsize="small",
+              title="clamp and clip frames, loads" if solution.scene.clips else "clamp frames and loads")
     ax.set_title(title, fontsize="medium")
     # The plotted geometry, for checks and post-processing: (n_length, n_width, 3) points.
     ax.jaxstrip_surface = X
@@ -173,7 +175,9 @@ def _title(solution):
     if not solution.converged:
         return f"NOT CONVERGED (last iterate, not an equilibrium)\n{solution.reason}"
     E = float(np.asarray(solution.energy))
-    return f"bending energy {E:.6g}  (E L / B = {E / _energy_scale(solution):.6g})\nmethod {solution.meta.method}"
+    method = solution.spans[0].meta.method if isinstance(solution, ClippedSolution) else solution.meta.method
+    clips = f", {len(solution.scene.clips)} clip{'s' if len(solution.scene.clips) > 1 else ''}" if solution.scene.clips else ""
+    return f"bending energy {E:.6g}  (E L / B = {E / _energy_scale(solution):.6g})\nmethod {method}{clips}"
 
 
 def plot_solution(solution, path=None, ax=None, color_by: str = "energy_density", n_length: int = 201,

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._input import InvalidSceneError
 from ._geometry import rotation_matrix
 
 # The solvers and each one's treatments of the clamp constraints (the first is the default).
@@ -24,15 +25,14 @@ METHODS = ("newton", "lbfgs", "ipopt")
 CONSTRAINTS = {"newton": ("augmented_lagrangian", "penalty"), "lbfgs": ("augmented_lagrangian", "penalty"),
                "ipopt": ("exact", "penalty")}
 
-__all__ = ["Strip", "Clamp", "Scene", "Model", "Discretisation", "InvalidSceneError"]
+__all__ = ["Strip", "Clamp", "Clip", "Scene", "Model", "Discretisation", "InvalidSceneError"]
 
 
 # Clamps closer than (1 - TAUT_TOLERANCE) L: a strip that is (nearly) pulled taut is refused.
+# The smallest distance between two clips, relative to the strip's length.
+CLIP_GAP = 1e-3
 TAUT_TOLERANCE = 1e-9
 
-
-class InvalidSceneError(ValueError):
-    """A scene that cannot describe a physical strip; the message says what to change."""
 
 
 def _as_float(value, name, shape=()):
@@ -239,6 +239,27 @@ class PointLoad:
 
 
 @_pytree_dataclass
+class Clip:
+    """An interior clamp at arc length ``arc_length`` (length units, 0 < arc_length < L): it holds
+    the strip's centre-line point, tangent and width direction at that arc length to ``clamp``'s.
+
+    A clip holds all six degrees of freedom, so the strip on either side of it is a strip clamped at
+    both ends, and the spans are solved as such (``Scene.spans``); the clip's reaction is the sum
+    of the two spans' reactions at it (``Solution.reactions.clips``).  ``arc_length`` is an array
+    leaf: solves are differentiable in it (it sets the spans' lengths)."""
+
+    arc_length: np.ndarray
+    clamp: Clamp
+
+    def __post_init__(self):
+        object.__setattr__(self, "arc_length", _as_float(self.arc_length, "clip arc_length"))
+        if not isinstance(self.clamp, Clamp):
+            raise InvalidSceneError(f"a clip's clamp must be a jaxstrip.Clamp, got {type(self.clamp).__name__}")
+        if _concrete(self.arc_length) and not np.isfinite(float(self.arc_length)):
+            raise InvalidSceneError(f"clip arc_length must be finite, got {float(self.arc_length)}")
+
+
+@_pytree_dataclass
 class Scene:
     """A strip held by a clamp at each end: ``start`` at arc length 0, ``end`` at arc length L.
 
@@ -259,6 +280,10 @@ class Scene:
     recompile, and solves are differentiable in it and can be vmapped over it (whether there is
     a load at all, and whether the end is free, are static choices).
 
+    ``clips`` (optional, a sequence of ``Clip`` at increasing interior arc lengths) hold the strip
+    at interior points: the strip between consecutive holds (start, clips, end) is a span clamped
+    at both ends (the last one free with ``end=None``), solved on its own (``spans()``).
+
     ``end_force`` (optional, a 3-vector, force units: N for SI input) puts the end clamp under load
     control: the clamp keeps its orientation (tangent and width direction) and its position across
     the force, i.e. it stays on the line through ``end.position`` along the force, and slides
@@ -277,10 +302,15 @@ class Scene:
     distributed_load: np.ndarray | None = None
     gravity: np.ndarray | None = None
     point_loads: tuple = ()
+    clips: tuple = ()
 
     def __post_init__(self):
         loads = tuple(self.point_loads or ())
         object.__setattr__(self, "point_loads", loads)
+        object.__setattr__(self, "clips", tuple(self.clips or ()))
+        if self.clips:
+            self._check_clips()
+            return  # (each span is checked as a scene of its own)
         for i, pl in enumerate(loads):
             if not isinstance(pl, PointLoad):
                 raise InvalidSceneError(f"point_loads[{i}] must be a jaxstrip.PointLoad, got {type(pl).__name__}")
@@ -340,6 +370,51 @@ class Scene:
                     f"clamps are {d:.6g} {apart} and the strip is {L:.6g} long: it would be pulled taut "
                     "(only the straight segment fits, with an undetermined tension); move the clamps closer"
                 )
+
+    def _check_clips(self):
+        for i, c in enumerate(self.clips):
+            if not isinstance(c, Clip):
+                raise InvalidSceneError(f"clips[{i}] must be a jaxstrip.Clip, got {type(c).__name__}")
+        if not (isinstance(self.strip, Strip) and _concrete(self.strip.length, *(c.arc_length for c in self.clips))):
+            return
+        L = float(np.asarray(self.strip.length))
+        s = [float(np.asarray(c.arc_length)) for c in self.clips]
+        for i, si in enumerate(s):
+            if not 0.0 < si < L:
+                raise InvalidSceneError(f"clips[{i}] is at arc length {si:.6g}: a clip must lie inside the strip, "
+                                        f"0 < arc_length < length = {L:.6g} (the ends are start and end)")
+            if i and not si - s[i - 1] > CLIP_GAP * L:
+                raise InvalidSceneError(f"clips[{i - 1}] and clips[{i}] are at arc lengths {s[i - 1]:.6g} and {si:.6g}: "
+                                        f"give the clips in increasing order of arc length, at least {CLIP_GAP:g} L apart")
+        self.spans()  # (each span must be a valid scene: clamps closer than its length)
+
+    def spans(self) -> tuple:
+        """The spans between the holds (start, clips in order, end) as scenes of their own: span k
+        runs from the k-th hold to the next, with a strip of the same section and material whose
+        length is the span's; the distributed load and gravity act on every span; the end force
+        and the point loads at a free end on the last.  A scene without clips is its own one span.
+        A span whose clamps cannot hold it (too far apart, taut) is refused with its arc lengths."""
+        if not self.clips:
+            return (self,)
+        holds = [self.start] + [c.clamp for c in self.clips] + [self.end]
+        cuts = [0.0] + [c.arc_length for c in self.clips] + [self.strip.length]
+        out = []
+        for k in range(len(holds) - 1):
+            length = cuts[k + 1] - cuts[k]
+            last = k == len(holds) - 2
+            try:
+                strip = dataclasses.replace(self.strip, length=length)
+                out.append(Scene(strip, holds[k], holds[k + 1], end_force=self.end_force if last else None,
+                                 distributed_load=self.distributed_load, gravity=self.gravity,
+                                 point_loads=tuple(PointLoad(length, pl.force) for pl in self.point_loads) if last else ()))
+            except InvalidSceneError as e:
+                if not _concrete(length):
+                    raise
+                a, b = (float(np.asarray(x)) for x in (cuts[k], cuts[k + 1]))
+                raise InvalidSceneError(f"span {k} between arc lengths {a:.6g} and {b:.6g} "
+                                        f"({'start' if k == 0 else f'clips[{k - 1}]'} to "
+                                        f"{'end' if last else f'clips[{k}]'}): {e}") from None
+        return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)

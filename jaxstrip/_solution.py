@@ -41,8 +41,12 @@ class Reaction:
 
 @_register
 class Reactions:
+    """The reactions of the holds on the strip: ``start``, ``end`` (zero at a free end) and, for a
+    scene with clips, one Reaction per clip in ``clips`` (the sum of its two spans' reactions)."""
+
     start: Reaction
     end: Reaction
+    clips: tuple = ()
 
 
 class _Meta:

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._adaptive import solve_adaptive
+from ._clips import solve_spans
 from ._compile import jit as _jit, jit_chain as _jit_chain
 from ._diagnostics import EDGE_MARGIN, closure_tolerance, hessian_stats, hessian_stats_compiled
 from ._implicit import equilibrium
@@ -435,11 +436,19 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
       throw: raise SolveError when the solve fails (only outside jit / vmap; under
         transformations check ``Solution.converged``).
 
+    A scene with clips (``Scene(..., clips=[js.Clip(s, clamp)])``) is solved span by span, each
+    span with these options, and returns a ``ClippedSolution`` (``_clips.py``).
+
     Returns a Solution.  A failed solve has ``converged == False`` and a ``reason``; its
     ``sample`` refuses to present the last iterate as an equilibrium.
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
+    if scene.clips:  # span by span (``_clips``): each span an ordinary solve with these options
+        return solve_spans(scene, solve, init=init, throw=throw, method=method, model=model,
+                           discretisation=discretisation, constraints=constraints, tol=tol, penalty=penalty,
+                           ipopt_options=ipopt_options, stationary=stationary, model_tol=model_tol,
+                           accuracy=accuracy)
     if init is not None and not isinstance(init, Solution):
         raise TypeError(f"init must be a jaxstrip Solution, got {type(init).__name__}")
     options = dict(method=method, model=model, discretisation=discretisation, constraints=constraints,

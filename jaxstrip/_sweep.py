@@ -287,6 +287,10 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
     if not fields:
         raise InvalidSceneError(f"sweep needs at least one field to sweep; one of {', '.join(SWEEP_FIELDS)}")
+    if scene.clips:
+        raise InvalidSceneError("sweep does not take a scene with clips; vmap js.solve over the scenes yourself "
+                                "(jax.vmap(lambda w: js.solve(make_scene(w)).energy)(widths): each span is solved as "
+                                "its own scene)")
     if scene.end_force is not None:
         raise InvalidSceneError("sweep does not take a scene under load control (end_force); vmap js.solve over "
                                 "the scene yourself (jax.vmap(lambda F: js.solve(dataclasses.replace(scene, "

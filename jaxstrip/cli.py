@@ -85,6 +85,13 @@ class _Parser(argparse.ArgumentParser):
 def _parser():
     p = _Parser(prog="jaxstrip", description="Static equilibria of thin developable elastic strips.",
                 epilog=_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from ._version import __version__
+
+    p.add_argument("--version", action="version", version=f"jaxstrip {__version__}")
+    p.add_argument("--no-compilation-cache", action="store_true",
+                   help="do not use the persistent compilation cache (on by default, in "
+                   "~/.cache/jaxstrip/jax; the environment variable JAXSTRIP_COMPILATION_CACHE names "
+                   "another folder, or 'off')")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     s = sub.add_parser("solve", help="solve a scene file and write RESULT.json",
@@ -169,9 +176,8 @@ def _plot_formats():
 
 
 def _solve(args) -> int:
-    from ._io import MIN_SAMPLES, write_result
-    from ._scene import InvalidSceneError
-    from ._solve import solve
+    # Argument errors first: they are answered before JAX is loaded.
+    from ._input import MIN_SAMPLES
 
     if args.samples < MIN_SAMPLES:
         return _bad(f"--samples must be at least {MIN_SAMPLES}, got {args.samples}")
@@ -192,6 +198,10 @@ def _solve(args) -> int:
     loaded, err = _load(args.scene)
     if err:
         return _bad(err)
+    from ._io import write_result
+    from ._scene import InvalidSceneError
+    from ._solve import solve
+
     scene, options = loaded
     if args.method:
         options["method"] = args.method
@@ -223,6 +233,19 @@ def _solve(args) -> int:
 
 def _load(path):
     """(scene, options) or an error message."""
+    # A missing file or bad TOML is reported before JAX is loaded.
+    from ._input import InvalidSceneError, read_scene_document
+
+    try:
+        read_scene_document(path)
+    except FileNotFoundError:
+        return None, f"scene file {path} not found"
+    except IsADirectoryError:
+        return None, f"scene file {path} is a directory"
+    except InvalidSceneError as e:
+        return None, _one_line(e)
+    except OSError as e:
+        return None, f"cannot read scene file {path}: {e.strerror or e}"
     from ._io import load_scene
     from ._scene import InvalidSceneError
 
@@ -279,14 +302,6 @@ def _parse_range(text):
 
 
 def _sweep(args) -> int:
-    import json
-
-    import numpy as np
-
-    from ._io import _atomic_write_text
-    from ._scene import InvalidSceneError
-    from ._sweep import sweep
-
     try:
         a, b, n = _parse_range(args.width)
     except ValueError as e:
@@ -297,6 +312,14 @@ def _sweep(args) -> int:
     scene, options, status = _scene_and_outputs(args, [(args.out, "table"), (args.plot, "figure")])
     if status is not None:
         return status
+    import json
+
+    import numpy as np
+
+    from ._io import _atomic_write_text
+    from ._scene import InvalidSceneError
+    from ._sweep import sweep
+
     widths = np.linspace(a, b, n)
     try:
         sol = sweep(scene, width=widths, continuation=args.continuation, **options)
@@ -350,6 +373,13 @@ def _sweep(args) -> int:
 
 
 def _path(args) -> int:
+    if args.steps < 1:
+        return _bad(f"--steps must be at least 1, got {args.steps}")
+    if args.animate and os.path.splitext(args.animate)[1].lower() != ".gif":
+        return _bad(f"--animate {args.animate}: the animation is written as .gif")
+    scene, options, status = _scene_and_outputs(args, [(args.out, "path result"), (args.animate, "animation")])
+    if status is not None:
+        return status
     import json
 
     import numpy as np
@@ -358,13 +388,6 @@ def _path(args) -> int:
     from ._path import interpolate_poses, path, text_progress
     from ._scene import InvalidSceneError
 
-    if args.steps < 1:
-        return _bad(f"--steps must be at least 1, got {args.steps}")
-    if args.animate and os.path.splitext(args.animate)[1].lower() != ".gif":
-        return _bad(f"--animate {args.animate}: the animation is written as .gif")
-    scene, options, status = _scene_and_outputs(args, [(args.out, "path result"), (args.animate, "animation")])
-    if status is not None:
-        return status
     if scene.end is None:
         return _bad(f"{args.scene}: the end is free ([end] free = true): a path moves the end clamp; give the scene an "
                     "end clamp")
@@ -419,12 +442,34 @@ def _examples(args) -> int:
     return EXIT_OK if all(r["converged"] for r in rows) else EXIT_NOT_CONVERGED
 
 
+def _compilation_cache(disabled: bool):
+    """Turn on JAX's persistent compilation cache (``_cache``) unless it is disabled by the flag or
+    by JAXSTRIP_COMPILATION_CACHE=off; JAX's own JAX_COMPILATION_CACHE_DIR, where set, names the
+    folder.  Returns an exit code for a bad cache folder, else None."""
+    from ._cache import CACHE_ENV, enable_compilation_cache, quiet_xla_log
+
+    setting = os.environ.get(CACHE_ENV, "").strip()
+    if disabled or setting.lower() in ("off", "0", "false", "no"):
+        return None
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        quiet_xla_log()
+        return None
+    try:
+        enable_compilation_cache(setting or None)
+    except ValueError as e:
+        return _bad(f"{e} (or set {CACHE_ENV}=off)")
+    return None
+
+
 def main(argv=None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     try:
         args = _parser().parse_args(argv)
     except _Exit as e:
         return e.status
+    status = _compilation_cache(args.no_compilation_cache)
+    if status is not None:
+        return status
     commands = {"solve": _solve, "sweep": _sweep, "path": _path, "examples": _examples}
     if args.command in commands:
         return commands[args.command](args)

@@ -1,0 +1,122 @@
+"""First answers: the command line's start-up, and a first solve with and without the persistent
+compilation cache (prints tables; docs/benchmark.md keeps them).
+
+    python experiments/first_run.py [--repeat N]
+
+Every timing is a fresh Python process (wall clock, median of N runs, default 3), so that nothing
+is loaded or compiled beforehand:
+
+1. ``import jaxstrip``, ``import jax``, ``jaxstrip --help``, ``--version`` and rejected command
+   lines (argument errors, a missing or malformed scene file, a scene file with a bad value).
+2. The spatial example's first solve in a new process, timed after the imports: with an empty
+   cache folder (a cold compile), then again with the folder the first process filled
+   (``js.enable_compilation_cache``), and the energies of both (the same executable, so the same
+   numbers).  The cold solve runs once per repeat in its own empty folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+_SOLVE = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import jaxstrip as js
+from jaxstrip import examples
+js.enable_compilation_cache(sys.argv[1])
+scene = examples.spatial()
+js.Scene  # (loads the package's modules: part of the import time)
+import jax
+t1 = time.perf_counter()
+sol = js.solve(scene)
+e = float(sol.energy)
+t2 = time.perf_counter()
+print(json.dumps(dict(imports=t1 - t0, solve=t2 - t1, energy=e, converged=bool(sol.converged))))
+"""
+
+
+def _env():
+    env = dict(os.environ)
+    for k in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "JAXSTRIP_COMPILATION_CACHE"):
+        env.pop(k, None)
+    return env
+
+
+def wall(cmd, repeat, **kw):
+    times, last = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        last = subprocess.run(cmd, capture_output=True, text=True, env=_env(), **kw)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)), last
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    py, cli = sys.executable, [sys.executable, "-m", "jaxstrip"]
+    with tempfile.TemporaryDirectory() as tmp:
+        bad_toml = os.path.join(tmp, "bad.toml")
+        with open(bad_toml, "w") as f:
+            f.write("[strip]\nlength = \n")
+        bad_value = os.path.join(tmp, "bad_value.toml")
+        with open(bad_value, "w") as f:
+            f.write("[strip]\nlength = -1.0\nwidth = 0.1\nthickness = 1e-3\nyoungs_modulus = 1e9\n"
+                    "poisson_ratio = 0.3\n[start]\nposition = [0, 0, 0]\ntangent = [1, 0, 0]\n"
+                    "width_direction = [0, 1, 0]\n[end]\nposition = [0.8, 0, 0]\ntangent = [1, 0, 0]\n"
+                    "width_direction = [0, 1, 0]\n")
+        out = os.path.join(tmp, "r.json")
+        rows = [
+            ("python -c 'import jax'", [py, "-c", "import jax"], 0),
+            ("python -c 'import jaxstrip'", [py, "-c", "import jaxstrip"], 0),
+            ("jaxstrip --help", cli + ["--help"], 0),
+            ("jaxstrip --version", cli + ["--version"], 0),
+            ("jaxstrip solve (missing arguments)", cli + ["solve"], 2),
+            ("jaxstrip solve --samples 3", cli + ["solve", bad_toml, "--out", out, "--samples", "3"], 2),
+            ("jaxstrip sweep --width 1:2", cli + ["sweep", bad_toml, "--width", "1:2", "--out", out], 2),
+            ("jaxstrip solve missing.toml", cli + ["solve", os.path.join(tmp, "missing.toml"), "--out", out], 2),
+            ("jaxstrip solve (malformed TOML)", cli + ["solve", bad_toml, "--out", out], 2),
+            ("jaxstrip solve (length = -1)", cli + ["solve", bad_value, "--out", out], 2),
+        ]
+        print(f"## Command line start-up (fresh process each, median of {args.repeat})\n")
+        print("| command | wall time [s] | exit code | message |")
+        print("|---|---|---|---|")
+        for name, cmd, rc in rows:
+            t, res = wall(cmd, args.repeat)
+            assert res.returncode == rc, (name, res.returncode, res.stderr)
+            msg = res.stderr.strip().splitlines()[-1][:90] if res.stderr.strip() else ""
+            print(f"| `{name}` | {t:.2f} | {res.returncode} | {msg.replace('|', '/')} |")
+
+        print(f"\n## First solve of the spatial example in a new process (median of {args.repeat})\n")
+        cold, warm, energies = [], [], []
+        for _ in range(args.repeat):
+            cache = tempfile.mkdtemp(dir=tmp)
+            for bucket in (cold, warm):
+                res = subprocess.run([py, "-c", _SOLVE, cache], capture_output=True, text=True, env=_env())
+                assert res.returncode == 0, res.stderr
+                rec = json.loads(res.stdout.strip().splitlines()[-1])
+                assert rec["converged"]
+                bucket.append(rec)
+                energies.append(rec["energy"])
+        print("| cache | imports [s] | first solve after import [s] |")
+        print("|---|---|---|")
+        for name, recs in (("empty folder (cold compile)", cold), ("filled by a previous process", warm)):
+            print(f"| {name} | {np.median([r['imports'] for r in recs]):.2f} | "
+                  f"{np.median([r['solve'] for r in recs]):.2f} |")
+        spread = (max(energies) - min(energies)) / abs(np.median(energies))
+        print(f"\nratio cold / cached first solve: "
+              f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
+              f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
+
+
+if __name__ == "__main__":
+    main()

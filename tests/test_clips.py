@@ -1,0 +1,212 @@
+"""Clips (interior clamps): a clip at an equilibrium's own pose leaves the equilibrium unchanged
+and carries no load; a clipped strip is its spans solved separately; a cantilever beyond a clip
+against the shooting solution; derivatives in the clip's pose and arc length against central
+differences; vmap against a loop; files, the command line, the plot and bad input."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip import examples
+from jaxstrip.cli import main as cli
+from jaxstrip.reference import loaded_cantilever
+
+
+def own_pose_clip(sol, i, n=1001):
+    """A clip at sample i of n (arc length i / (n - 1) L) holding the solution's own pose there."""
+    f = sol.fields(n)
+    _, x, _ = sol.sample(n)
+    return js.Clip(float(np.asarray(f["s"])[i]),
+                   js.Clamp(np.asarray(x[i]), np.asarray(f["tangent"][i]), np.asarray(f["width_direction"][i])))
+
+
+@pytest.fixture(scope="module")
+def planar():
+    scene = examples.planar()
+    return scene, js.solve(scene)
+
+
+def test_clip_at_the_equilibriums_own_pose_changes_nothing(planar):
+    """The planar example clipped at s = 0.4 L in its own equilibrium pose: the same energy (1e-10),
+    the same clamp reactions, and a clip reaction of zero (both spans' reactions cancel)."""
+    scene, sol = planar
+    clipped = js.Scene(scene.strip, scene.start, scene.end, clips=[own_pose_clip(sol, 400)])
+    cs = js.solve(clipped)
+    assert isinstance(cs, js.ClippedSolution) and cs.converged and len(cs.spans) == 2
+    np.testing.assert_allclose(float(cs.energy), float(sol.energy), rtol=1e-10)
+    F = np.linalg.norm(np.asarray(sol.reactions.end.force))
+    M = np.linalg.norm(np.asarray(sol.reactions.end.moment))
+    assert np.linalg.norm(np.asarray(cs.reactions.clips[0].force)) < 1e-6 * F
+    assert np.linalg.norm(np.asarray(cs.reactions.clips[0].moment)) < 1e-6 * M
+    for end in ("start", "end"):
+        np.testing.assert_allclose(np.asarray(getattr(cs.reactions, end).force),
+                                   np.asarray(getattr(sol.reactions, end).force), rtol=0, atol=1e-6 * F)
+    # Sampling: n points along the whole strip, the clip's point on it, continuous positions.
+    s, x, _ = cs.sample(101)
+    assert s.shape == (101,) and x.shape == (101, 3)
+    assert np.any(np.isclose(np.asarray(s), float(clipped.clips[0].arc_length), rtol=0, atol=1e-14))
+    np.testing.assert_allclose(np.asarray(x), np.asarray(sol.sample(101)[1]), rtol=0, atol=1e-3)
+    assert bool(cs.stats["stable"]) and cs.stats["formulation"] == "planar"
+
+
+def test_a_clipped_strip_is_its_spans(planar):
+    """A clip at mid-length in another pose: the energy, the potential and the reactions are those
+    of the two spans solved as scenes of their own (built here by hand), and the clip's reaction
+    is the sum of the two spans' reactions at it."""
+    scene, _ = planar
+    clip = js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    cs = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[clip]))
+    half = js.Strip(length=0.5, width=scene.strip.width, thickness=scene.strip.thickness,
+                    youngs_modulus=scene.strip.youngs_modulus, poisson_ratio=scene.strip.poisson_ratio)
+    a = js.solve(js.Scene(half, scene.start, clip.clamp))
+    b = js.solve(js.Scene(half, clip.clamp, scene.end))
+    np.testing.assert_allclose(float(cs.energy), float(a.energy) + float(b.energy), rtol=1e-13)
+    np.testing.assert_allclose(float(cs.stats["potential"]), float(a.stats["potential"]) + float(b.stats["potential"]),
+                               rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(cs.reactions.start.force), np.asarray(a.reactions.start.force), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(cs.reactions.end.moment), np.asarray(b.reactions.end.moment), rtol=1e-12)
+    r = cs.reactions.clips[0]
+    np.testing.assert_allclose(np.asarray(r.force), np.asarray(a.reactions.end.force + b.reactions.start.force),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(r.moment), np.asarray(a.reactions.end.moment + b.reactions.start.moment),
+                               rtol=1e-12)
+    # The strip is in equilibrium as a whole: the holds' forces sum to zero (no load).
+    total = sum(np.asarray(x.force) for x in (cs.reactions.start, cs.reactions.end, r))
+    assert np.linalg.norm(total) < 1e-9 * np.linalg.norm(np.asarray(r.force))
+
+
+def test_a_cantilever_beyond_a_clip_matches_the_shooting_solution():
+    """A strip of length 1 under its weight, clamped at the origin and held by a clip at s = 0.4
+    along +x: the free 0.6 beyond the clip is a cantilever of length 0.6 (q l^3 / B = 10 l^3 with
+    q L^3 / B = 10), whose tip agrees with the shooting solution to 1e-8 l."""
+    strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+    B = float(strip.bending_stiffness)
+    q = 10.0 * B
+    start = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
+    clip = js.Clip(0.4, js.Clamp([0.3, 0, 0.05], [1, 0, 0], [0, 1, 0]))
+    cs = js.solve(js.Scene(strip, start, None, distributed_load=[0, 0, -q], clips=[clip]))
+    assert cs.converged
+    ell = 0.6
+    ref = loaded_cantilever(10.0 * ell**3)
+    _, x, _ = cs.spans[1].sample(3)
+    tip = (np.asarray(x[-1]) - np.array([0.3, 0, 0.05])) / ell
+    np.testing.assert_allclose([tip[0], tip[2]], ref.tip, rtol=0, atol=1e-8)
+    # The clip and the start clamp carry the whole weight; the free end carries nothing.
+    lift = float(cs.reactions.start.force[2] + cs.reactions.clips[0].force[2])
+    np.testing.assert_allclose(lift, q * 1.0, rtol=1e-9)
+    np.testing.assert_allclose(float(cs.reactions.clips[0].force[2]) - float(cs.spans[0].reactions.end.force[2]),
+                               q * ell, rtol=1e-9)
+
+
+def test_derivatives_in_the_clip_pose_and_arc_length(planar):
+    """jax.grad of the energy in the clip's position is the clip's reaction force and agrees with
+    central differences, as does the derivative in its arc length (the spans' lengths)."""
+    scene, sol = planar
+    c0 = own_pose_clip(sol, 40, 101).clamp
+    c0 = js.Clamp(np.asarray(c0.position) + np.array([0.01, 0.0, 0.02]), c0.tangent, c0.width_direction)
+
+    def energy(p, a):
+        clip = js.Clip(0.4 + a, js.Clamp(c0.position + p, c0.tangent, c0.width_direction))
+        return js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[clip])).energy
+
+    p0 = jnp.zeros(3)
+    gp, ga = jax.grad(energy, argnums=(0, 1))(p0, 0.0)
+    h = 1e-5
+    fd = np.array([(energy(p0.at[k].set(h), 0.0) - energy(p0.at[k].set(-h), 0.0)) / (2 * h) for k in (0, 2)])
+    np.testing.assert_allclose(np.asarray(gp)[[0, 2]], fd, rtol=1e-6)
+    cs = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[js.Clip(0.4, c0)]))
+    np.testing.assert_allclose(np.asarray(gp), np.asarray(cs.reactions.clips[0].force), rtol=1e-9, atol=1e-15)
+    fda = (energy(p0, h) - energy(p0, -h)) / (2 * h)
+    np.testing.assert_allclose(float(ga), float(fda), rtol=1e-6)
+
+
+def test_vmap_over_the_clip_height_equals_a_loop(planar):
+    scene, _ = planar
+
+    def clipped(z):
+        pose = js.Clamp(jnp.array([0.35, 0.0, 0.0]) + jnp.array([0.0, 0.0, 1.0]) * z, [1.0, 0, 0], [0, 1.0, 0])
+        return js.Scene(scene.strip, scene.start, scene.end, clips=[js.Clip(0.5, pose)])
+
+    zs = jnp.linspace(0.05, 0.15, 3)
+    energy = lambda z: js.solve(clipped(z)).energy  # noqa: E731
+    batched = jax.vmap(energy)(zs)
+    # (The same route member by member: a traced solve, jitted.)
+    one = jax.jit(energy)
+    loop = np.array([float(one(z)) for z in zs])
+    np.testing.assert_allclose(np.asarray(batched), loop, rtol=1e-12)
+    # And the concrete solves (the planar reduction's own driver) to their tolerance.
+    np.testing.assert_allclose(loop, [float(js.solve(clipped(z)).energy) for z in zs], rtol=1e-9)
+
+
+def test_warm_start_from_a_clipped_solution(planar):
+    scene, _ = planar
+    clip = js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    first = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[clip]))
+    moved = js.Clip(0.5, js.Clamp([0.36, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    warm = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[moved]), init=first)
+    cold = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[moved]))
+    np.testing.assert_allclose(float(warm.energy), float(cold.energy), rtol=1e-11)
+    with pytest.raises(ValueError, match="same clips"):
+        js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[moved]), init=first.spans[0])
+
+
+def test_scene_file_command_line_and_plot(planar, tmp_path):
+    scene, _ = planar
+    clip = js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    clipped = js.Scene(scene.strip, scene.start, scene.end, clips=[clip])
+    path = tmp_path / "clip.toml"
+    js.save_scene(clipped, path)
+    back, _ = js.load_scene(path)
+    assert len(back.clips) == 1 and float(back.clips[0].arc_length) == 0.5
+    np.testing.assert_array_equal(np.asarray(back.clips[0].clamp.position), [0.35, 0.0, 0.12])
+    out, fig = tmp_path / "r.json", tmp_path / "f.png"
+    assert cli(["solve", str(path), "--out", str(out), "--plot", str(fig)]) == 0
+    doc = json.loads(out.read_text())
+    sol = js.solve(clipped)
+    np.testing.assert_allclose(doc["reactions"]["clips"][0]["force"], np.asarray(sol.reactions.clips[0].force),
+                               rtol=1e-12)
+    np.testing.assert_allclose(doc["energy"], float(sol.energy), rtol=1e-12)
+    assert doc["scene"]["clips"][0]["arc_length"] == 0.5 and fig.stat().st_size > 0
+
+
+@pytest.mark.parametrize("clips, fragment", [
+    ([js.Clip(1.2, js.Clamp([0.3, 0, 0], [1, 0, 0], [0, 1, 0]))], "must lie inside the strip"),
+    ([js.Clip(0.6, js.Clamp([0.4, 0, 0], [1, 0, 0], [0, 1, 0])),
+      js.Clip(0.3, js.Clamp([0.2, 0, 0], [1, 0, 0], [0, 1, 0]))], "increasing order"),
+    ([js.Clip(0.3, js.Clamp([0.5, 0, 0], [1, 0, 0], [0, 1, 0]))], "span 0 between arc lengths 0 and 0.3"),
+    (["not a clip"], "must be a jaxstrip.Clip"),
+])
+def test_bad_clips_are_one_line_errors(planar, clips, fragment):
+    scene, _ = planar
+    with pytest.raises(js.InvalidSceneError, match=fragment) as e:
+        js.Scene(scene.strip, scene.start, scene.end, clips=clips)
+    assert "\n" not in str(e.value)
+
+
+def test_sweep_and_path_refuse_clips(planar):
+    scene, _ = planar
+    clipped = js.Scene(scene.strip, scene.start, scene.end,
+                       clips=[js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))])
+    with pytest.raises(js.InvalidSceneError, match="sweep does not take a scene with clips"):
+        js.sweep(clipped, width=np.linspace(0.05, 0.1, 2))
+    with pytest.raises(js.InvalidSceneError, match="path does not take a scene with clips"):
+        js.path(clipped, [scene.end.moved([0.01, 0, 0])])
+
+
+@pytest.mark.slow  # (compiles the full model with the Sadowsky term)
+def test_clip_at_own_pose_in_3d_sadowsky():
+    """The spatial example (Sadowsky width term, whose energy has no derivative of the ruling
+    angle, so a clip that holds the frame leaves the equilibrium unchanged) clipped at s = L/2 in
+    its own pose: the same energy to 1e-8 and a clip reaction below 1e-4 of the end force."""
+    scene = examples.spatial()
+    model = js.Model(width_term="sadowsky")
+    sol = js.solve(scene, model=model)
+    cs = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[own_pose_clip(sol, 500)]), model=model)
+    np.testing.assert_allclose(float(cs.energy), float(sol.energy), rtol=1e-8)
+    F = np.linalg.norm(np.asarray(sol.reactions.end.force))
+    assert np.linalg.norm(np.asarray(cs.reactions.clips[0].force)) < 1e-4 * F
