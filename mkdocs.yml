@@ -13,7 +13,7 @@ nav:
   - Tutorials:
       - A first solve and a sweep: tutorial.md
       - Gradients and inverse design: inverse_design.md
-      - Gravity and free ends: loads.md
+      - Gravity, free ends and clips: loads.md
   - The model: model.md
   - Choosing a method and a discretisation: choosing.md
   - Results:

@@ -11,7 +11,8 @@ is loaded or compiled beforehand:
 2. The spatial example's first solve in a new process, timed after the imports: with an empty
    cache folder (a cold compile), then again with the folder the first process filled
    (``js.enable_compilation_cache``), and the energies of both (the same executable, so the same
-   numbers).  The cold solve runs once per repeat in its own empty folder.
+   numbers).  The cold solve runs once per repeat in its own empty folder.  JAX's debug log gives
+   the time its programs spent in tracing, lowering and compilation (or loading from the cache).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import time
 import numpy as np
 
 _SOLVE = r"""
-import json, sys, time
+import json, logging, re, sys, time
 t0 = time.perf_counter()
 import jaxstrip as js
 from jaxstrip import examples
@@ -35,11 +36,22 @@ js.enable_compilation_cache(sys.argv[1])
 scene = examples.spatial()
 js.Scene  # (loads the package's modules: part of the import time)
 import jax
+# JAX's own timings of each program's tracing, lowering and compilation (or cache load).
+phases = dict(tracing=0.0, lowering=0.0, compiling=0.0)
+class Collect(logging.Handler):
+    def emit(self, record):
+        m = re.match(r"Finished (tracing|jaxpr to MLIR|XLA compilation).* in ([0-9.e-]+) sec", record.getMessage())
+        if m:
+            phases[{"tracing": "tracing", "jaxpr to MLIR": "lowering"}.get(m.group(1), "compiling")] += float(m.group(2))
+log = logging.getLogger("jax._src.dispatch")
+log.setLevel(logging.DEBUG)
+log.addHandler(Collect())
+log.propagate = False
 t1 = time.perf_counter()
 sol = js.solve(scene)
 e = float(sol.energy)
 t2 = time.perf_counter()
-print(json.dumps(dict(imports=t1 - t0, solve=t2 - t1, energy=e, converged=bool(sol.converged))))
+print(json.dumps(dict(imports=t1 - t0, solve=t2 - t1, energy=e, converged=bool(sol.converged), **phases)))
 """
 
 
@@ -107,11 +119,13 @@ def main():
                 assert rec["converged"]
                 bucket.append(rec)
                 energies.append(rec["energy"])
-        print("| cache | imports [s] | first solve after import [s] |")
-        print("|---|---|---|")
+        print("| cache | imports [s] | first solve after import [s] | of which tracing [s] | lowering [s] | "
+              "compiling or loading [s] |")
+        print("|---|---|---|---|---|---|")
         for name, recs in (("empty folder (cold compile)", cold), ("filled by a previous process", warm)):
             print(f"| {name} | {np.median([r['imports'] for r in recs]):.2f} | "
-                  f"{np.median([r['solve'] for r in recs]):.2f} |")
+                  f"{np.median([r['solve'] for r in recs]):.2f} | " +
+                  " | ".join(f"{np.median([r[k] for r in recs]):.2f}" for k in ("tracing", "lowering", "compiling")) + " |")
         spread = (max(energies) - min(energies)) / abs(np.median(energies))
         print(f"\nratio cold / cached first solve: "
               f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "

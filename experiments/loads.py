@@ -1,10 +1,12 @@
 """Loads along the strip: the cantilever under its weight against independent references, the
-lateral-torsional buckling of a ribbon on its edge, and a flat cable hanging between two
-connectors (the tutorial's figure).
+lateral-torsional buckling of a ribbon on its edge, a flat cable hanging between two
+connectors and the same cable held by a clip (the tutorial's figures), and clips against the
+unclipped equilibrium.
 
     python experiments/loads.py [OUT_DIR]        (default: docs)
 
-Writes OUT_DIR/loads.md (the page, with the tables below) and OUT_DIR/figures/hanging_cable.png.
+Writes OUT_DIR/loads.md (the page, with the tables below), OUT_DIR/figures/hanging_cable.png and
+OUT_DIR/figures/hanging_cable_clip.png.
 
 References, each computed without the solver:
 * small loads: the linear cantilever, tip deflection q L^4 / (8 B) and rotation q L^3 / (6 B);
@@ -12,7 +14,10 @@ References, each computed without the solver:
   with theta(0) = 0, theta'(L) = 0 (DOP853, rtol 1e-13);
 * lateral-torsional buckling: ``reference.lateral_buckling_load``, the linearised Kirchhoff rod
   (shooting on GJ phi'' + M^2 / EI phi = 0), q_c L^3 = 12.8538 sqrt(EI GJ);
-* IPOPT on the Darboux formulation for the Newton solve of the planar reduction.
+* IPOPT on the Darboux formulation for the Newton solve of the planar reduction;
+* clips: a clip at an unclipped equilibrium's own pose must leave it unchanged and carry no load
+  (where the energy has no derivative of the ruling angle), and the cantilever beyond a clip is
+  ``reference.loaded_cantilever`` of the free span's length.
 Times are medians of 5 solves from the default start with the program compiled, on this machine
 (2 cores, shared).
 """
@@ -177,7 +182,63 @@ def hanging_cable(out_dir):
     fig_path = os.path.join(out_dir, "figures", "hanging_cable.png")
     js.plot_solution(sols["5 x own weight"], fig_path)
     qbar = weight * L**3 / float(strip.bending_stiffness)
-    return rows, qbar
+    # The same cable under five times its weight, held at mid-length by a clip 50 mm below the
+    # connectors, horizontal (tangent +x, width +y).
+    clip = js.Clip(0.15, js.Clamp([0.1, 0, -0.05], [1, 0, 0], [0, 1, 0]))
+    held = js.solve(js.Scene(strip, start, end, distributed_load=[0, 0, -5 * weight], clips=[clip]))
+    js.plot_solution(held, os.path.join(out_dir, "figures", "hanging_cable_clip.png"))
+    r = held.reactions
+    clip_rows = ["| hold | force (N) | moment (N mm) |", "|---|---|---|"]
+    for name, x in (("start connector", r.start), ("clip at s = 0.15 m", r.clips[0]), ("end connector", r.end)):
+        f, m = np.asarray(x.force), np.asarray(x.moment)
+        clip_rows.append(f"| {name} | ({f[0]:+.4f}, {f[1]:+.4f}, {f[2]:+.4f}) | ({1e3 * m[0]:+.3f}, {1e3 * m[1]:+.3f}, "
+                         f"{1e3 * m[2]:+.3f}) |")
+    total = sum(np.asarray(x.force)[2] for x in (r.start, r.clips[0], r.end))
+    clip_text = (f"converged {held.converged}, bending energy {1e3 * float(held.energy):.4f} mJ, total potential "
+                 f"{1e3 * float(held.stats['potential']):.4f} mJ, largest bending stress "
+                 f"{float(np.max(np.asarray(held.fields(201)['bending_stress']))) / 1e6:.2f} MPa, energy error "
+                 f"estimate {float(held.stats['energy_error_estimate']):.1e}; the holds' vertical forces sum to "
+                 f"{total:.6f} N against the load {5 * weight * L:.6f} N")
+    return rows, qbar, clip_rows, clip_text
+
+
+def clip_checks():
+    """A clip at the unclipped equilibrium's own pose (centre-line point, tangent, width direction
+    at s): the change of the energy and the clip's reaction force relative to the end force; and
+    the cantilever beyond a clip against the shooting solution."""
+    from jaxstrip import examples
+
+    rows = ["| scene | model | clip at s / L | energy change (relative) | clip force / end force |",
+            "|---|---|---|---|---|"]
+    cases = (("planar example", examples.planar(), None, 400),
+             ("spatial example", examples.spatial(), js.Model(width_term="sadowsky"), 500),
+             ("spatial example", examples.spatial(), js.Model(formulation="ribbon"), 500),
+             ("spatial example", examples.spatial(), None, 500),
+             ("spatial example", examples.spatial(), None, 300))
+    for name, scene, model, i in cases:
+        kw = {} if model is None else {"model": model}
+        sol = js.solve(scene, **kw)
+        f = sol.fields(1001)
+        _, x, _ = sol.sample(1001)
+        clip = js.Clip(float(np.asarray(f["s"])[i]),
+                       js.Clamp(np.asarray(x[i]), np.asarray(f["tangent"][i]), np.asarray(f["width_direction"][i])))
+        cs = js.solve(js.Scene(scene.strip, scene.start, scene.end, clips=[clip]), **kw)
+        label = ("planar reduction" if sol.stats["formulation"] == "planar" else
+                 "ribbon (Audoly-Neukirch)" if sol.stats["formulation"] == "ribbon" else
+                 f"developable, {sol.stats['width_term']}")
+        ratio = np.linalg.norm(np.asarray(cs.reactions.clips[0].force)) / np.linalg.norm(np.asarray(sol.reactions.end.force))
+        rows.append(f"| {name} | {label} | {i / 1000:.1f} | {float(cs.energy / sol.energy - 1):+.1e} | {ratio:.1e} |")
+    # The cantilever beyond a clip: q L^3 / B = 10 on the whole strip, held at s = 0.4 along +x.
+    q = 10.0 * B
+    clip = js.Clip(0.4, js.Clamp([0.3, 0, 0.05], [1, 0, 0], [0, 1, 0]))
+    cs = js.solve(js.Scene(STRIP, START, None, distributed_load=[0, 0, -q], clips=[clip]))
+    ell = 0.6
+    ref = loaded_cantilever(10.0 * ell**3)
+    tip = (np.asarray(cs.spans[1].sample(3)[1][-1]) - np.array([0.3, 0, 0.05])) / ell
+    cant = (f"The free span beyond a clip (the strip of the cantilever table below, q L³/B = 10, held at "
+            f"s = 0.4 L along +x): its tip against the shooting solution of a cantilever 0.6 L long "
+            f"(q l³/B = {10 * ell**3:.2f}) differs by {np.max(np.abs(tip[[0, 2]] - ref.tip)):.1e} l.")
+    return rows, cant
 
 
 def main(out_dir="docs"):
@@ -186,9 +247,10 @@ def main(out_dir="docs"):
     cant, linear = cantilever_table()
     tips = tip_rows()
     ltb_rows, ltb = buckling()
-    cable, qbar = hanging_cable(out_dir)
+    cable, qbar, clip_rows, clip_text = hanging_cable(out_dir)
+    checks, clip_cant = clip_checks()
     ipopt = ipopt_row()
-    page = f"""# Loads: gravity and free ends
+    page = f"""# Loads: gravity, free ends and clips
 
 *Generated by `python experiments/loads.py` ({time.time() - t0:.0f} s on this machine); every number
 on this page comes from that script.*
@@ -252,6 +314,47 @@ horizontal connectors at the same height has two stable equilibria under a moder
 up and sagging; the continuation from the default start can reach the arched one.  Choosing the
 branch is not yet an option (see docs/choosing.md, Limitations).
 
+## The same cable held by a clip
+
+![The cable under five times its weight, held at mid-length by a clip](figures/hanging_cable_clip.png)
+
+A clip, `js.Clip(arc_length, clamp)`, holds the strip's centre-line point, tangent and width
+direction at an interior arc length, like a clamp.  Here the cable above, under five times its
+weight, is held at mid-length (s = 0.15 m) by a horizontal clip 50 mm below the connectors:
+
+{chr(10).join(clip_rows)}
+
+{clip_text}.
+
+```python
+clip = js.Clip(0.15, js.Clamp([0.1, 0, -0.05], [1, 0, 0], [0, 1, 0]))
+sol = js.solve(js.Scene(strip, start, end, distributed_load=[0, 0, -5 * weight], clips=[clip]))
+print(sol.reactions.clips[0].force, [span.energy for span in sol.spans])
+```
+
+A clip holds every degree of freedom of the cross-section's centre line, so the strip on either
+side of it is a strip clamped at both ends, and `solve` solves the spans one by one
+(`scene.spans()`, each with the options given and its own model choice, start and resolution
+check) and returns a `js.ClippedSolution`: `energy`, `stats["potential"]` and the iterations are
+the sums over the spans, `converged` means every span converged, `reactions.clips[i]` is the force
+and moment clip i exerts on the strip (the sum of its two spans' reactions), `sample` and `fields`
+run along the whole strip, `spans[k]` is span k's Solution.  Solves are differentiable in a clip's
+pose and in its arc length (which sets the spans' lengths), and vmap over them; `js.sweep` and
+`js.path` do not take clips (vmap `js.solve`, or warm-start with `init=` a ClippedSolution).  In a
+scene file, `[[clips]]` tables with `arc_length`, `position`, `tangent` and `width_direction`.
+
+Each span starts from its own unstressed state, so it reaches the equilibrium connected to it: where
+a span has several stable equilibria it can be another than the one the unclipped strip passes
+through (the last row of the table below: a clip at s = 0.3 L of the spatial example in that
+example's own pose).  A clip at an unclipped equilibrium's own pose leaves that equilibrium unchanged
+and carries no load where the energy has no derivative of the rulings' angle (the planar reduction,
+the Sadowsky term, the ribbon model); with the Wunderlich term the rulings may turn at the clip (as
+at two clamps, each span's ruling angle is free at the clip), which lowers the energy slightly:
+
+{chr(10).join(checks)}
+
+{clip_cant}
+
 ## The cantilever under its weight
 
 The strip (L = 1, b = 0.03, h = 1e-3, E = 1e9, ν = 0.3) clamped at the origin along +x with its
@@ -290,8 +393,10 @@ found from the stability eigenvalue.
 
 ## What is not there yet
 
-Point forces at interior arc lengths, point moments, and clips (interior clamps) need knots at
-their arc lengths (the curvature or its slope jumps there) and are not implemented.
+Point forces at interior arc lengths and point moments are not implemented: the curvature's slope
+(or the curvature) jumps there, and the strip on both sides stays coupled.  Clips hold all six
+degrees of freedom; a clip that holds only the position, or lets the strip slide through it, is
+not implemented.
 """
     _atomic_write_text(os.path.join(out_dir, "loads.md"), page)
     print(page)
