@@ -383,9 +383,12 @@ class Scene:
             if not 0.0 < si < L:
                 raise InvalidSceneError(f"clips[{i}] is at arc length {si:.6g}: a clip must lie inside the strip, "
                                         f"0 < arc_length < length = {L:.6g} (the ends are start and end)")
-            if i and not si - s[i - 1] > CLIP_GAP * L:
+            if i and abs(si - s[i - 1]) <= CLIP_GAP * L:
+                raise InvalidSceneError(f"clips[{i - 1}] and clips[{i}] are at the same arc length ({s[i - 1]:.6g} and "
+                                        f"{si:.6g}): give one clip per arc length, at least {CLIP_GAP:g} L apart")
+            if i and si < s[i - 1]:
                 raise InvalidSceneError(f"clips[{i - 1}] and clips[{i}] are at arc lengths {s[i - 1]:.6g} and {si:.6g}: "
-                                        f"give the clips in increasing order of arc length, at least {CLIP_GAP:g} L apart")
+                                        "give the clips in increasing order of arc length")
         self.spans()  # (each span must be a valid scene: clamps closer than its length)
 
     def spans(self) -> tuple:

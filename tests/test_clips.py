@@ -125,6 +125,7 @@ def test_derivatives_in_the_clip_pose_and_arc_length(planar):
     np.testing.assert_allclose(float(ga), float(fda), rtol=1e-6)
 
 
+@pytest.mark.slow  # (two compilations of the traced general driver: vmapped and jitted; loads' vmap test runs by default)
 def test_vmap_over_the_clip_height_equals_a_loop(planar):
     scene, _ = planar
 
@@ -178,7 +179,11 @@ def test_scene_file_command_line_and_plot(planar, tmp_path):
     ([js.Clip(1.2, js.Clamp([0.3, 0, 0], [1, 0, 0], [0, 1, 0]))], "must lie inside the strip"),
     ([js.Clip(0.6, js.Clamp([0.4, 0, 0], [1, 0, 0], [0, 1, 0])),
       js.Clip(0.3, js.Clamp([0.2, 0, 0], [1, 0, 0], [0, 1, 0]))], "increasing order"),
+    ([js.Clip(0.3, js.Clamp([0.2, 0, 0], [1, 0, 0], [0, 1, 0])),
+      js.Clip(0.3, js.Clamp([0.2, 0, 0.01], [1, 0, 0], [0, 1, 0]))], "same arc length"),
+    ([js.Clip(-0.1, js.Clamp([0.3, 0, 0], [1, 0, 0], [0, 1, 0]))], "must lie inside the strip"),
     ([js.Clip(0.3, js.Clamp([0.5, 0, 0], [1, 0, 0], [0, 1, 0]))], "span 0 between arc lengths 0 and 0.3"),
+    ([js.Clip(0.3, js.Clamp([-0.1, 0, 0], [1, 0, 0], [0, 1, 0]))], "span 1 between arc lengths 0.3 and 1"),
     (["not a clip"], "must be a jaxstrip.Clip"),
 ])
 def test_bad_clips_are_one_line_errors(planar, clips, fragment):
@@ -186,6 +191,22 @@ def test_bad_clips_are_one_line_errors(planar, clips, fragment):
     with pytest.raises(js.InvalidSceneError, match=fragment) as e:
         js.Scene(scene.strip, scene.start, scene.end, clips=clips)
     assert "\n" not in str(e.value)
+
+
+def test_bad_clip_in_a_scene_file_writes_nothing(tmp_path, capsys):
+    """A scene file whose clip is farther from the start clamp than the strip between them: exit
+    code 2, one error line naming the span, no result file."""
+    scene = examples.planar()
+    good = js.Scene(scene.strip, scene.start, scene.end,
+                    clips=[js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))])
+    path = tmp_path / "clip.toml"
+    js.save_scene(good, path)
+    path.write_text(path.read_text().replace("position = [0.35, 0.0, 0.12]", "position = [0.6, 0.0, 0.0]"))
+    out = tmp_path / "r.json"
+    assert cli(["solve", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "span 0 between arc lengths 0 and 0.5" in err and "move them closer" in err
+    assert not out.exists()
 
 
 def test_sweep_and_path_refuse_clips(planar):
