@@ -26,6 +26,7 @@ nav:
       - Paths and snap-through: paths.md
       - Stability maps: stability_map.md
       - Twist map: twist_map.md
+      - Two branches: branches.md
   - API reference: api.md
   - Dependencies: dependencies.md
 plugins:

@@ -79,6 +79,17 @@ def main():
             "midpoint height z(L/2) / L |", "|---|---|---|---|---|---|---|"]
     rows += rows_of("default", default, angles)
     rows += rows_of("mirrored", other, angles, steps_before=len(lift) - 1)
+    a0, b0 = default.solutions[0], other.solutions[len(lift) - 1]
+    pairs = [(a, default.solutions[k], other.solutions[len(lift) - 1 + k]) for k, a in enumerate(angles) if a > 0]
+    below = [a for a, x, y in pairs if x is not None and y is not None and float(y.energy) < float(x.energy)]
+    lower = (f"Under twist they separate: the branch above the chord has the lower energy at every twist "
+             f"computed here ({', '.join(f'{a:g}' for a in below)} degrees)." if len(below) == len(pairs) else
+             f"Under twist they separate; the branch above the chord is the lower one at {below} degrees.")
+    za, zb = (float(np.asarray(x.sample(101)[1])[50, 2]) for x in (a0, b0))
+    mirror = (f"At a = 0 the two are mirror images of each other in the plane z = 0.05 L halfway between "
+              f"the clamps: their energies differ by {abs(float(a0.energy / b0.energy) - 1):.1e} relative and "
+              f"their midpoints lie at z = {za:+.4f} L and {zb:+.4f} L ({za + zb:.4f} L = twice 0.05 L "
+              f"to {abs(za + zb - 0.1):.0e}).  {lower}")
     events = [f"- default: {e.kind} at step {e.index}: {e.message}" for e in default.events] + \
              [f"- mirrored: {e.kind} at step {e.index}: {e.message}" for e in other.events]
     page = f"""# Two branches of the twisted-clamp scene
@@ -109,6 +120,8 @@ Both branches, every step in the regularised ribbon model with {args.n} control 
 [twist map](twist_map.md)):
 
 {chr(10).join(rows)}
+
+{mirror}
 
 Events reported by the paths:
 
