@@ -16,6 +16,7 @@ import os
 
 import numpy as np
 
+from ._clips import ClippedSolution
 from ._io import _atomic_write_text
 from ._solution import Solution, SolveError
 
@@ -29,7 +30,7 @@ CENTRE_LINE_COLUMNS = ("s", "x", "y", "z", "director_x", "director_y", "director
 
 
 def _check(solution):
-    if not isinstance(solution, Solution):
+    if not isinstance(solution, (Solution, ClippedSolution)):
         raise TypeError(f"expected a jaxstrip Solution, got {type(solution).__name__}")
     if np.ndim(solution.result) != 0:
         raise ValueError("export takes a single Solution, not a batch (vmap) of solutions; index it first")

@@ -173,6 +173,10 @@ def test_scene_file_command_line_and_plot(planar, tmp_path):
                                rtol=1e-12)
     np.testing.assert_allclose(doc["energy"], float(sol.energy), rtol=1e-12)
     assert doc["scene"]["clips"][0]["arc_length"] == 0.5 and fig.stat().st_size > 0
+    for ext in ("vtk", "obj", "csv", "json"):
+        js.export(sol, tmp_path / f"strip.{ext}")
+        assert (tmp_path / f"strip.{ext}").stat().st_size > 0
+    js.plot_fields(sol, tmp_path / "fields.png")
 
 
 @pytest.mark.parametrize("clips, fragment", [
