@@ -49,7 +49,8 @@ def main(argv=None):
         t = time.perf_counter()
         res = {}
         for term in ("wunderlich", "sadowsky"):
-            sol = js.sweep(scene, width=widths, model=js.Model(width_term=term))
+            sol = js.sweep(scene, width=widths, model=js.Model(width_term=term),
+                           discretisation=examples.EXAMPLE_DISCRETISATION[name])
             ok = np.asarray(sol.converged)
             B = np.asarray(scene.strip.bending_stiffness) / np.asarray(scene.strip.width) * widths
             e = np.where(ok, np.asarray(sol.energy) / (B / L), np.nan)
@@ -66,7 +67,7 @@ def main(argv=None):
         i01 = int(np.argmin(np.abs(ratios - 0.1)))
         both = W["ok"] & S["ok"]
         lines.append(f"| {name} | {len(widths)} | {int(W['ok'].sum())} | {limit} | {W['e'][i01] / S['e'][i01]:.6f} | "
-                     f"{np.nanmax(W['e'][both] / S['e'][both]):.4f} | {wall:.1f} |")
+                     f"{(np.nanmax(W['e'][both] / S['e'][both]) if both.any() else np.nan):.4f} | {wall:.1f} |")
         print(lines[-1], flush=True)
         for row, (key, label) in enumerate([("e", "E / (B/L)"), ("F", "|F_end| / (B/L²)"), ("M", "|M_end| / (B/L)")]):
             ax = axes[row, col]
