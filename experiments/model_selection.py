@@ -119,7 +119,9 @@ def selection_table(names, tols):
             st = sol.stats
             model = js.Model(formulation=st["formulation"], width_term=st["width_term"])
             disc = js.Discretisation(n_control=st["n_control"])
-            t_ch, _ = warm(lambda: js.solve(scene, model=model, discretisation=disc))
+            # (The chosen model and discretisation were picked for model_tol, not for the default
+            # accuracy=1e-6: timed without the built-in estimate, which would refuse a coarse choice.)
+            t_ch, _ = warm(lambda: js.solve(scene, model=model, discretisation=disc, accuracy=None))
             chosen = f"{st['formulation']}, {st['width_term'] if st['formulation'] != 'planar' else '-'}, n = {st['n_control']}"
             if not bool(st["model_tol_met"]):
                 chosen += " (not met)"
