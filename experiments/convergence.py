@@ -2,8 +2,11 @@
 
     python experiments/convergence.py
 
-1. Planar example 1 against the exact elastica (SciPy shooting): relative energy and end-force
-   errors for degrees 4, 5, 6 and several numbers of control points, with a warm solve's time.
+1. Planar example 1 against the exact elastica (SciPy shooting), solved with the full model
+   (Darboux formulation, as in 3D; the default solve of a planar scene takes the planar reduction):
+   relative energy and end-force errors for degrees 4, 5, 6 and several numbers of control
+   points, with a warm solve's time.  Every solve with ``accuracy=None`` (no built-in estimate:
+   the study measures the error itself).
 2. Examples 2 and 3 (3D, no closed form): energy against the finest solve (n = 48), and the
    observed order log2(err(n) / err(2n)) where both are available.
 """
@@ -21,14 +24,17 @@ from jaxstrip import examples
 from jaxstrip.reference import clamped_elastica
 
 
-def _warm(scene, disc):
-    sol = js.solve(scene, discretisation=disc, throw=False)
+def _warm(scene, disc, model=None):
+    # (accuracy=None: the study measures the discretisation error itself, and a coarse answer is
+    # what it is about; the default solve would refuse it as unresolved.)
+    kw = dict(discretisation=disc, accuracy=None, **({} if model is None else {"model": model}))
+    sol = js.solve(scene, throw=False, **kw)
     if not sol.converged:
         return sol, float("nan")
     ts = []
     for _ in range(3):
         t = time.perf_counter()
-        sol = js.solve(scene, discretisation=disc)
+        sol = js.solve(scene, **kw)
         ts.append(time.perf_counter() - t)
     return sol, float(np.median(ts))
 
@@ -42,7 +48,7 @@ def planar_table():
     for p, ns in [(4, (12, 16, 24)), (5, (12, 16, 20, 24, 32)), (6, (14, 20, 28))]:
         for n in ns:
             disc = js.Discretisation(n, p, p + 1)
-            sol, warm = _warm(scene, disc)
+            sol, warm = _warm(scene, disc, js.Model())  # (the full model, as in 3D)
             if not sol.converged:
                 lines.append(f"| {p} | {n} | — | failed: {sol.reason} | | | |")
                 continue
