@@ -339,9 +339,11 @@ check) and returns a `js.ClippedSolution`: `energy`, `stats["potential"]` and th
 the sums over the spans, `converged` means every span converged, `reactions.clips[i]` is the force
 and moment clip i exerts on the strip (the sum of its two spans' reactions), `sample` and `fields`
 run along the whole strip, `spans[k]` is span k's Solution.  Solves are differentiable in a clip's
-pose and in its arc length (which sets the spans' lengths), and vmap over them; `js.sweep` and
-`js.path` do not take clips (vmap `js.solve`, or warm-start with `init=` a ClippedSolution).  In a
-scene file, `[[clips]]` tables with `arc_length`, `position`, `tangent` and `width_direction`.
+pose and in its arc length (which sets the spans' lengths), and vmap over them; `init=` a
+ClippedSolution warm-starts each span from its own.  `js.sweep` sweeps the spans (the strip's fields
+and the load on every span, the clamps' on the first and last; a batched ClippedSolution) and
+`js.path` moves the last span's end clamp (or the load on every span).  In a scene file,
+`[[clips]]` tables with `arc_length`, `position`, `tangent` and `width_direction`.
 
 Each span starts from its own unstressed state, so it reaches the equilibrium connected to it: where
 a span has several stable equilibria it can be another than the one the unclipped strip passes

@@ -125,6 +125,23 @@ class ClippedSolution:
         out["reason"] = None if isinstance(self.result, jax.core.Tracer) else self.reason
         return SolveStats(**out)
 
+    # ------------------------------------------------------------------ batches (sweep, vmap)
+    def __len__(self):
+        if np.ndim(self.result) == 0:
+            raise TypeError("a single ClippedSolution has no length; batched ones (sweep, vmap) do")
+        return int(np.shape(self.result)[0])
+
+    def __getitem__(self, i):
+        """Member i of a batched ClippedSolution (from ``sweep``) as an ordinary one: each span's
+        member i, and the scene rebuilt from them (the member's strip and clamps)."""
+        if np.ndim(self.result) == 0:
+            raise TypeError("only a batched ClippedSolution (from sweep or jax.vmap) can be indexed")
+        spans = tuple(sol[i] for sol in self.spans)
+        first, last = spans[0].scene, spans[-1].scene
+        scene = dataclasses.replace(self.scene, strip=dataclasses.replace(first.strip, length=self.scene.strip.length),
+                                    start=first.start, end=last.end, distributed_load=first.distributed_load)
+        return ClippedSolution(scene, spans)
+
     # ------------------------------------------------------------------ sampling
     def _shares(self, n):
         """How many of n samples each span takes (the clip points shared by neighbouring spans),

@@ -36,6 +36,7 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 
+from ._clips import ClippedSolution
 from ._geometry import clamp_frame, interpolate_pose
 from ._problem import scene_data
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene
@@ -178,11 +179,11 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
-    if scene.clips:
-        raise InvalidSceneError("path does not take a scene with clips; follow the poses with js.solve(scene_k, "
-                                "init=previous) (a ClippedSolution warm-starts each span from its own)")
     if (end_poses is None) == (distributed_loads is None):
         raise InvalidSceneError("path follows either end_poses or distributed_loads; give one of the two")
+    if scene.clips:
+        return _clipped_path(scene, end_poses, distributed_loads, init=init, snap=snap, branch_switch=branch_switch,
+                             model=model, discretisation=discretisation, tol=tol, progress=progress)
     if end_poses is not None:
         poses = list(end_poses)
         if not poses:
@@ -263,6 +264,39 @@ def path(scene: Scene, end_poses=None, *, distributed_loads=None, init: Solution
         if progress is not None:
             progress(i + 1, len(poses))
     return Path(scenes, sols, np.asarray(energy), np.asarray(stab), events)
+
+
+def _clipped_path(scene, end_poses, distributed_loads, init=None, progress=None, **options) -> Path:
+    """``path`` of a scene with clips, span by span: the end poses move the last span's end clamp
+    (the other spans keep theirs: each is followed through its own unchanged pose), the
+    distributed loads act on every span.  Step i's solution is the ClippedSolution of the spans'
+    step-i equilibria (None where a span has none); its stability is the smallest of the spans';
+    the spans' events are reported with their span."""
+    if init is not None and (not isinstance(init, ClippedSolution) or len(init.spans) != len(scene.clips) + 1):
+        raise InvalidSceneError(f"init must be the solution of a scene with the same clips ({len(scene.clips)})")
+    spans = scene.spans()
+    n = len(end_poses) if end_poses is not None else len(distributed_loads)
+    paths = []
+    for k, span in enumerate(spans):
+        last = k == len(spans) - 1
+        kw = dict(options, init=None if init is None else init.spans[k])
+        if end_poses is not None:
+            paths.append(path(span, list(end_poses) if last else [span.end] * n, **kw))
+        else:
+            paths.append(path(span, distributed_loads=distributed_loads, **kw))
+        if progress is not None:
+            progress(k + 1, len(spans))
+    scenes, sols, energy, stab = [], [], [], []
+    for i in range(n):
+        members = [p.solutions[i] for p in paths]
+        sc = dataclasses.replace(scene, end=paths[-1].scenes[i].end, distributed_load=paths[0].scenes[i].distributed_load)
+        scenes.append(sc)
+        ok = all(m is not None for m in members)
+        sols.append(ClippedSolution(sc, tuple(members)) if ok else None)
+        energy.append(sum(float(np.asarray(m.energy)) for m in members) if ok else np.nan)
+        stab.append(min(p.stability[i] for p in paths) if ok else np.nan)
+    events = [PathEvent(e.index, e.kind, f"span {k}: {e.message}") for k, p in enumerate(paths) for e in p.events]
+    return Path(scenes, sols, np.asarray(energy), np.asarray(stab), sorted(events, key=lambda e: e.index))
 
 
 def interpolate_poses(start: Clamp, end: Clamp, steps: int):

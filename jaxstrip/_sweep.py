@@ -27,6 +27,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._compile import jit as _jit
+from ._clips import ClippedSolution
 from ._plan import make_formulation, plan
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene, Strip
 from ._solution import Solution, _Meta
@@ -248,7 +249,8 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     field names (``width``, ``thickness``, ...) and ``start_position``, ``end_position``,
     ``end_tangent``, ``end_width_direction`` etc. for the clamps, and ``distributed_load`` (m, 3),
     each an array whose leading axis is the batch (all of one length).  Fields not named keep the
-    scene's value.
+    scene's value.  A scene with clips is swept span by span and gives a batched
+    ``ClippedSolution`` (the strip's fields on every span, the clamps' on the first and last).
 
     ``devices``: ``None`` (default) shards the batch over all local devices when there are
     several and the batch divides evenly among them (``jax.sharding``: each device solves its
@@ -288,9 +290,8 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
     if not fields:
         raise InvalidSceneError(f"sweep needs at least one field to sweep; one of {', '.join(SWEEP_FIELDS)}")
     if scene.clips:
-        raise InvalidSceneError("sweep does not take a scene with clips; vmap js.solve over the scenes yourself "
-                                "(jax.vmap(lambda w: js.solve(make_scene(w)).energy)(widths): each span is solved as "
-                                "its own scene)")
+        return _clipped_sweep(scene, fields, method=method, model=model, discretisation=discretisation,
+                              constraints=constraints, tol=tol, devices=devices, continuation=continuation)
     if scene.end_force is not None:
         raise InvalidSceneError("sweep does not take a scene under load control (end_force); vmap js.solve over "
                                 "the scene yourself (jax.vmap(lambda F: js.solve(dataclasses.replace(scene, "
@@ -348,6 +349,27 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         return _planar_sweep(members, batched, in_axes, disc, tol, sequential)
     fn = _vmapped(in_axes, method, constraints, model, disc, sequential)
     return fn(batched, jnp.asarray(tol, float))
+
+
+def _clipped_sweep(scene: Scene, fields: dict, **options) -> ClippedSolution:
+    """``sweep`` of a scene with clips, span by span (``Scene.spans``): the strip's fields and the
+    distributed load act on every span, the start clamp's on the first, the end clamp's on the
+    last; a span that none of the swept fields reaches is swept over a constant width (the same
+    member repeated, so that every span has the batch axis).  The length is not swept (it would
+    move the clips' spans)."""
+    if "length" in fields:
+        raise InvalidSceneError("sweep over length with clips: the clips' arc lengths fix the spans; sweep the clips' "
+                                "scenes yourself (jax.vmap of js.solve)")
+    spans = scene.spans()
+    m = len(np.asarray(next(iter(fields.values()))))
+    out = []
+    for k, span in enumerate(spans):
+        own = {name: v for name, v in fields.items()
+               if not (name.startswith("start_") and k > 0) and not (name.startswith("end_") and k < len(spans) - 1)}
+        if not own:
+            own = {"width": np.full(m, float(np.asarray(span.strip.width)))}
+        out.append(sweep(span, **options, **own))
+    return ClippedSolution(scene, tuple(out))
 
 
 def _validate_members(scene: Scene, arrays: dict, m: int) -> list[Scene]:

@@ -213,14 +213,48 @@ def test_bad_clip_in_a_scene_file_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_sweep_and_path_refuse_clips(planar):
+def test_path_with_clips_follows_the_last_span(planar):
+    """``js.path`` of a clipped scene moves the last span's end clamp: every step equals the
+    solve of that step's scene; the paths's solutions are ClippedSolutions."""
     scene, _ = planar
     clipped = js.Scene(scene.strip, scene.start, scene.end,
                        clips=[js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))])
-    with pytest.raises(js.InvalidSceneError, match="sweep does not take a scene with clips"):
-        js.sweep(clipped, width=np.linspace(0.05, 0.1, 2))
-    with pytest.raises(js.InvalidSceneError, match="path does not take a scene with clips"):
-        js.path(clipped, [scene.end.moved([0.01, 0, 0])])
+    poses = js.interpolate_poses(clipped.end, clipped.end.moved([-0.05, 0, 0]), 3)
+    p = js.path(clipped, poses)
+    assert p.completed and not p.events
+    for i, pose in enumerate(poses):
+        one = js.solve(js.Scene(scene.strip, scene.start, pose, clips=clipped.clips))
+        assert isinstance(p.solutions[i], js.ClippedSolution)
+        np.testing.assert_allclose(p.energy[i], float(one.energy), rtol=1e-10)
+        np.testing.assert_array_equal(np.asarray(p.solutions[i].scene.end.position), np.asarray(pose.position))
+    with pytest.raises(js.InvalidSceneError, match="same clips"):
+        js.path(clipped, poses, init=js.solve(scene))
+
+
+@pytest.mark.slow  # (compiles the vmapped planar sweep)
+def test_sweep_with_clips_equals_a_loop(planar):
+    """``js.sweep`` of a clipped scene over the width and over the end position: member i equals
+    the solve of member i's scene (the strip's fields on every span, the end clamp's on the last)."""
+    scene, _ = planar
+    clipped = js.Scene(scene.strip, scene.start, scene.end,
+                       clips=[js.Clip(0.5, js.Clamp([0.35, 0.0, 0.12], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))])
+    widths = np.array([0.05, 0.2])
+    batch = js.sweep(clipped, width=widths)
+    assert isinstance(batch, js.ClippedSolution) and len(batch) == 2
+    for i, w in enumerate(widths):
+        strip = js.Strip(length=1.0, width=w, thickness=scene.strip.thickness,
+                         youngs_modulus=scene.strip.youngs_modulus, poisson_ratio=scene.strip.poisson_ratio)
+        one = js.solve(js.Scene(strip, scene.start, scene.end, clips=clipped.clips))
+        np.testing.assert_allclose(float(batch[i].energy), float(one.energy), rtol=1e-12)
+        assert float(batch[i].scene.strip.width) == w
+    ends = np.array([[0.7, 0.0, 0.0], [0.68, 0.0, 0.0]])
+    batch = js.sweep(clipped, end_position=ends)
+    for i in range(2):
+        one = js.solve(js.Scene(scene.strip, scene.start, js.Clamp(ends[i], scene.end.tangent, scene.end.width_direction),
+                                clips=clipped.clips))
+        np.testing.assert_allclose(float(batch[i].energy), float(one.energy), rtol=1e-12)
+    with pytest.raises(js.InvalidSceneError, match="sweep over length with clips"):
+        js.sweep(clipped, length=np.array([1.0, 1.1]))
 
 
 @pytest.mark.slow  # (compiles the full model with the Sadowsky term)
