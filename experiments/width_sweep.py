@@ -26,6 +26,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 # Largest b/L swept per example (past the regularity limit where there is one; a curved band's
 # flat annulus itself reaches its centre at b = 2 / kappa_g, b/L = 0.32 here).
 UPPER = {"planar": 1.0, "spatial": 1.0, "curved": 0.3}
+# The discretisation per example: the example's default-accuracy one, except the curved band,
+# whose narrower widths need more control values than its own width (b/L = 0.16) does at the
+# default accuracy (at 28: reaction error estimates up to 9e-5; a default solve refines them to 43).
+DISCRETISATION = dict(examples.EXAMPLE_DISCRETISATION, curved=js.Discretisation(n_control=43))
 
 
 def main(argv=None):
@@ -50,7 +54,7 @@ def main(argv=None):
         res = {}
         for term in ("wunderlich", "sadowsky"):
             sol = js.sweep(scene, width=widths, model=js.Model(width_term=term),
-                           discretisation=examples.EXAMPLE_DISCRETISATION[name])
+                           discretisation=DISCRETISATION[name])
             ok = np.asarray(sol.converged)
             B = np.asarray(scene.strip.bending_stiffness) / np.asarray(scene.strip.width) * widths
             e = np.where(ok, np.asarray(sol.energy) / (B / L), np.nan)
@@ -95,7 +99,10 @@ def main(argv=None):
     text = ["# Width sweeps: Wunderlich against Sadowsky", "",
             "`python experiments/width_sweep.py` (2-core CPU): each example solved with `js.sweep` "
             f"for {args.count} widths, geometrically spaced from b/L = 0.002 to past the regularity limit, "
-            "with both width terms. Energies, end force and moment in units of the strip's own B (so "
+            "with both width terms, each member with the default accuracy requirement (an unresolved "
+            "answer counts as not converged), on "
+            + ", ".join(f"{k} n = {d.n_control}" for k, d in DISCRETISATION.items()) + " control values per field. "
+            "Energies, end force and moment in units of the strip's own B (so "
             "that the curves compare shapes, not stiffness), the midpoint in units of L.", "",
             *lines, "", "![width sweep](figures/width_sweep.png)", ""]
     with open(doc + ".tmp", "w") as f:
