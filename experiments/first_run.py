@@ -13,6 +13,11 @@ is loaded or compiled beforehand:
    (``js.enable_compilation_cache``), and the energies of both (the same executable, so the same
    numbers).  The cold solve runs once per repeat in its own empty folder.  JAX's debug log gives
    the time its programs spent in tracing, lowering and compilation (or loading from the cache).
+3. The first ``jax.grad`` of the spatial example's energy with respect to the end clamp's position,
+   in a new process after its first solve (no cache): its time against the solve's, the number of
+   XLA compilations it triggers (the solve's own programs are reused; the derivative of the
+   end-of-solve program and the implicit tangent are new), and its agreement with the end clamp's
+   reaction force (the same derivative, by the envelope theorem).
 """
 
 from __future__ import annotations
@@ -52,6 +57,36 @@ sol = js.solve(scene)
 e = float(sol.energy)
 t2 = time.perf_counter()
 print(json.dumps(dict(imports=t1 - t0, solve=t2 - t1, energy=e, converged=bool(sol.converged), **phases)))
+"""
+
+
+_GRAD = r"""
+import json, logging, sys, time
+import jaxstrip as js
+from jaxstrip import examples
+import jax, jax.numpy as jnp
+count = [0]
+class Count(logging.Handler):
+    def emit(self, record):
+        if record.getMessage().startswith("Finished XLA compilation"):
+            count[0] += 1
+log = logging.getLogger("jax._src.dispatch")
+log.setLevel(logging.DEBUG)
+log.addHandler(Count())
+log.propagate = False
+scene = examples.spatial()
+t = time.perf_counter()
+sol = js.solve(scene)
+float(sol.energy)
+t_solve = time.perf_counter() - t
+before = count[0]
+energy = lambda p: js.solve(js.Scene(scene.strip, scene.start, scene.end.moved(p))).energy
+t = time.perf_counter()
+g = jax.grad(energy)(jnp.zeros(3)).block_until_ready()
+t_grad = time.perf_counter() - t
+F = sol.reactions.end.force
+print(json.dumps(dict(solve=t_solve, grad=t_grad, compiles=count[0] - before,
+                      mismatch=float(jnp.max(jnp.abs(g - F)) / jnp.max(jnp.abs(F))))))
 """
 
 
@@ -127,9 +162,22 @@ def main():
                   f"{np.median([r['solve'] for r in recs]):.2f} | " +
                   " | ".join(f"{np.median([r[k] for r in recs]):.2f}" for k in ("tracing", "lowering", "compiling")) + " |")
         spread = (max(energies) - min(energies)) / abs(np.median(energies))
+        grads = []
+        for _ in range(args.repeat):
+            res = subprocess.run([py, "-c", _GRAD], capture_output=True, text=True, env=_env())
+            assert res.returncode == 0, res.stderr
+            grads.append(json.loads(res.stdout.strip().splitlines()[-1]))
         print(f"\nratio cold / cached first solve: "
               f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
               f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
+        print(f"\n## The first jax.grad through a solve in a new process (no cache, median of {args.repeat})\n")
+        print("| first solve [s] | then the first jax.grad of its energy in the end position [s] | ratio | "
+              "XLA compilations during the grad | gradient vs the end reaction force (relative) |")
+        print("|---|---|---|---|---|")
+        ratio = np.median([r["grad"] / r["solve"] for r in grads])
+        print(f"| {np.median([r['solve'] for r in grads]):.2f} | {np.median([r['grad'] for r in grads]):.2f} | "
+              f"{ratio:.2f} | {int(np.median([r['compiles'] for r in grads]))} | "
+              f"{max(r['mismatch'] for r in grads):.1e} |")
 
 
 if __name__ == "__main__":

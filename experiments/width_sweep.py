@@ -42,7 +42,7 @@ def main(argv=None):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(4, 3, figsize=(13, 11), layout="constrained", sharex="col")
-    lines = ["| example | widths | Wunderlich converged | regularity limit b/L (first failure) | "
+    lines = ["| example | widths | Wunderlich converged | first failure b/L (reason) | "
              "E_W / E_S at b/L = 0.1 | largest E_W / E_S converged | sweep time (s, both models) |",
              "|---|---|---|---|---|---|---|"]
     for col, (name, make) in enumerate(examples.EXAMPLES.items()):

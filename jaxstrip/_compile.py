@@ -25,6 +25,15 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["jit", "jit_chain", "compiler_options"]
 
+
+def _concrete(args) -> bool:
+    """Whether a call may run the top-level programs: outside any JAX transformation, or inside
+    one on concrete arrays only (the primal pass of a ``custom_jvp`` rule under an eager
+    ``jax.grad``), where the programs compiled for the solve itself serve it unchanged."""
+    if _top_level():
+        return True
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+
 CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
 
@@ -51,7 +60,7 @@ class _Jitted:
         functools.update_wrapper(self, f)
 
     def __call__(self, *args, **kwargs):
-        fn = self._top if _top_level() else self._inner
+        fn = self._top if _concrete((args, kwargs)) else self._inner
         return fn(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
@@ -90,18 +99,28 @@ class _Chained:
     ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
     """
 
-    def __init__(self, first, second, meanwhile=None):
+    def __init__(self, first, second, meanwhile=None, traced_first=None):
         self._first = _Jitted(first)
         self._second = _Jitted(second)
+        # What runs the first part inside a transformation (default: the first program, traced):
+        # a caller's wrapper of ``first_program`` (for example a custom derivative rule whose
+        # primal pass calls the compiled program).
+        self._traced_first = traced_first
         # Called on this thread after the second program's compile, while the first is still
         # compiling on the worker (for example to compile a program a caller will need next).
         self._meanwhile = meanwhile
         self._programs = {}
         functools.update_wrapper(self, first)
 
+    @property
+    def first_program(self):
+        """The first part as a jitted function (its top-level program on concrete arrays)."""
+        return self._first
+
     def __call__(self, *args):
-        if not _top_level():
-            return self._second(self._first(*args), *args)
+        if not _concrete(args):
+            first = self._first if self._traced_first is None else self._traced_first
+            return self._second(first(*args), *args)
         leaves, tree = jax.tree.flatten(args)
         key = (tree, tuple(_signature(x) for x in leaves))
         programs = self._programs.get(key)
@@ -129,7 +148,11 @@ class _Chained:
         return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
 
 
-def jit_chain(first, second, meanwhile=None):
+def jit_chain(first, second, meanwhile=None, traced_first=None):
     """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``);
-    ``meanwhile()`` runs while the first still compiles."""
-    return _Chained(first, second, meanwhile)
+    ``meanwhile()`` runs while the first still compiles; ``traced_first(chain)`` (optional) makes
+    the function that replaces the first part inside transformations."""
+    chain = _Chained(first, second, meanwhile)
+    if traced_first is not None:
+        chain._traced_first = traced_first(chain.first_program)
+    return chain

@@ -18,7 +18,7 @@ from ._adaptive import solve_adaptive
 from ._clips import solve_spans
 from ._compile import jit as _jit, jit_chain as _jit_chain
 from ._diagnostics import EDGE_MARGIN, closure_tolerance, hessian_stats, hessian_stats_compiled
-from ._implicit import equilibrium
+from ._implicit import _zero_tangent, equilibrium, kkt_tangent
 from ._ipopt import solve_ipopt, uniform_start
 from ._plan import Plan, check_method, fallback_model, is_traced, make_formulation, plan, refinement
 from ._planar import planar_equilibrium
@@ -28,7 +28,7 @@ from ._reactions import reactions as _reactions
 from ._scene import Discretisation, InvalidSceneError, Model, Scene
 from ._solution import Reaction, Reactions, Solution, SolveError, _Meta
 from ._linalg import as_dense, second_order_zeros
-from ._solver import RESULTS, SolverOptions, default_tolerances
+from ._solver import RESULTS, SolverOptions, Stage, default_tolerances
 
 __all__ = ["solve", "run"]
 
@@ -124,7 +124,29 @@ def _compiled(problem, opts: SolverOptions):
         C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
         hessian_stats_compiled(problem, False).lower(H, C).compile()
 
-    return _jit_chain(loop, finish, hessian_stats_program)
+    def differentiable(program):
+        """The loop program with the implicit function theorem's derivative rule outside it
+        (``_implicit.kkt_tangent``), so that under an eager ``jax.grad`` its primal pass runs the
+        program compiled for the solve instead of tracing and compiling its derivative."""
+
+        @jax.custom_jvp
+        def run_loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
+            return program(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start)
+
+        @run_loop.defjvp
+        def run_loop_jvp(primals, tangents):
+            out = run_loop(*primals)
+            z, lam, mu, result, H, C, steps, stages = out
+            data, ddata = primals[3], tangents[3]
+            stage = Stage(z=z, lam=lam, mu=mu, result=result, steps=steps, hessian=H, factor=(), jacobian=C)
+            # (One program, not an eager op-by-op evaluation of the tangent and its transpose.)
+            dz, dlam = jax.jit(functools.partial(kkt_tangent, problem))(stage, data, ddata)
+            zero = jax.tree_util.tree_map(_zero_tangent, out)
+            return out, (dz, dlam, *zero[2:])
+
+        return run_loop
+
+    return _jit_chain(loop, finish, hessian_stats_program, differentiable)
 
 
 @functools.lru_cache(maxsize=None)
