@@ -92,7 +92,9 @@ def reference_energy(name, scene):
 
 
 def run_point(scene, method, n, tol, mu, repeats):
-    kw = dict(METHODS[method], discretisation=js.Discretisation(n_control=n), tol=tol, throw=False)
+    # (accuracy=None: the chart measures each point's error itself; the built-in estimate would
+    # refuse the coarse discretisations as unresolved.)
+    kw = dict(METHODS[method], discretisation=js.Discretisation(n_control=n), tol=tol, throw=False, accuracy=None)
     if mu is not None:
         kw["penalty"] = mu
     if method.startswith("ipopt"):
