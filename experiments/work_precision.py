@@ -133,7 +133,8 @@ def main(argv=None):
                                                         err=err, viol=viol, cond=cond, it=it, sol=sol))
                 # IPOPT's own message when IPOPT stopped early; jaxstrip's reason when the end
                 # point failed its checks (for example an edge of regression inside the strip).
-                failed_ipopt = int(st.get("ipopt_status", 0)) != 0
+                status = float(st["ipopt_status"])  # (NaN for the methods that are not IPOPT)
+                failed_ipopt = math.isfinite(status) and int(status) != 0
                 why = "yes" if ok else "no: " + str(st["ipopt_message"] if failed_ipopt else sol.reason)[:40]
                 wall_s = f"{1e3 * wall:.1f}" if wall is not None else "—"
                 mu_s = "" if mu is None else f"{mu:.0e}"
