@@ -117,7 +117,10 @@ class ClippedSolution:
                 out[name] = None if any(v is None for v in values) else np.any(np.stack(values), axis=0)
             elif name == "energy_error_estimate":
                 energies = np.stack([np.abs(np.asarray(sol.energy)) for sol in self.spans])
-                out[name] = np.sum(np.stack(values) * energies, axis=0) / np.sum(energies, axis=0)
+                # (An unstressed strip has zero energy on every span: then the largest estimate.)
+                total = np.sum(energies, axis=0)
+                weighted = np.sum(np.stack(values) * energies, axis=0) / np.where(total > 0, total, 1.0)
+                out[name] = np.where(total > 0, weighted, np.max(np.stack(values), axis=0))
             else:
                 same = all(_equal(v, values[0]) for v in values)
                 out[name] = values[0] if same else list(values)
