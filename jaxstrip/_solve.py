@@ -178,14 +178,16 @@ def _compiled_planar(problem, opts: SolverOptions, cold: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled_ipopt_finish(problem):
+def _compiled_ipopt_finish(problem, estimate: bool = True):
     """Jitted post-processing of an IPOPT end point: the Hessian of the Lagrangian (of the
-    penalised objective for the penalty variant) and the constraint Jacobian, then ``_finish``."""
+    penalised objective for the penalty variant) and the constraint Jacobian, then ``_finish``
+    (with the error estimate and the resolution requirement unless ``accuracy=None``, as on the
+    other routes)."""
 
     def run(z, lam, mu, result, data, steps, bending_stiffness, length, tol, accuracy):
         H, C = problem.hessian_and_jacobian(z, data, lam, mu)
         return _finish(problem, z, lam, mu, result, data, H, C, steps, jnp.asarray(0),
-                       bending_stiffness, length, closure_tolerance(tol), accuracy)
+                       bending_stiffness, length, closure_tolerance(tol), accuracy, estimate=estimate)
 
     return _jit(run)
 
@@ -195,7 +197,8 @@ def _solve_ipopt(scene, problem, data, init, constraints, tol, penalty, L, optio
                              functools.partial(uniform_start, problem))
     mu = (1.0 / float(tol)) if penalty is None else float(penalty)
     z, lam, mu, result, info = solve_ipopt(problem, data, x0, constraints, float(tol), mu, options=options)
-    out = _compiled_ipopt_finish(problem)(z, lam, mu, jnp.asarray(result), data, jnp.asarray(info["iterations"]),
+    estimate = bool(np.all(np.isfinite(np.asarray(accuracy, float))))  # (accuracy=None arrives as inf)
+    out = _compiled_ipopt_finish(problem, estimate)(z, lam, mu, jnp.asarray(result), data, jnp.asarray(info["iterations"]),
                                           scene.strip.bending_stiffness, L, jnp.asarray(tol, float),
                                           jnp.asarray(accuracy, float))
     control, lam, mu, result, energy, reactions, diag, H, C = out

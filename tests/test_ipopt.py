@@ -91,6 +91,20 @@ def test_darboux_ipopt_agrees_with_newton_in_3d(name):
     assert np.max(np.abs(xa - xb)) <= 1e-8 * L and np.max(np.abs(da - db)) <= 1e-7
 
 
+@pytest.mark.slow  # (the Darboux NLP on another discretisation: its own compilation)
+def test_ipopt_without_accuracy_requirement_is_newtons():
+    """accuracy=None asks nothing of the answer on every route: at 12 control values the spatial
+    example's answer is refused as unresolved by default, and accepted with accuracy=None by
+    IPOPT as by Newton, at the same equilibrium."""
+    scene = examples.spatial()
+    disc = js.Discretisation(n_control=12)
+    assert not js.solve(scene, method="ipopt", discretisation=disc, throw=False).converged
+    ipopt = js.solve(scene, method="ipopt", discretisation=disc, accuracy=None)
+    newton = js.solve(scene, discretisation=disc, accuracy=None)
+    assert ipopt.converged and np.isnan(float(ipopt.stats["energy_error_estimate"]))
+    assert abs(float(ipopt.energy) - float(newton.energy)) <= 1e-9 * abs(float(newton.energy))
+
+
 @pytest.mark.slow  # two extra compilations per discretisation and about 30 s of IPOPT per example
 @pytest.mark.parametrize("name", ["spatial", "curved"])
 def test_local_ipopt_converges_to_the_darboux_equilibrium_in_3d(name):
