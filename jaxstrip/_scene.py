@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._input import InvalidSceneError
 from ._geometry import rotation_matrix
+from ._input import InvalidSceneError
 
 # The solvers and each one's treatments of the clamp constraints (the first is the default).
 METHODS = ("newton", "lbfgs", "ipopt")
@@ -29,10 +29,9 @@ __all__ = ["Strip", "Clamp", "Clip", "Scene", "Model", "Discretisation", "Invali
 
 
 # Clamps closer than (1 - TAUT_TOLERANCE) L: a strip that is (nearly) pulled taut is refused.
+TAUT_TOLERANCE = 1e-9
 # The smallest distance between two clips, relative to the strip's length.
 CLIP_GAP = 1e-3
-TAUT_TOLERANCE = 1e-9
-
 
 
 def _as_float(value, name, shape=()):
@@ -308,9 +307,6 @@ class Scene:
         loads = tuple(self.point_loads or ())
         object.__setattr__(self, "point_loads", loads)
         object.__setattr__(self, "clips", tuple(self.clips or ()))
-        if self.clips:
-            self._check_clips()
-            return  # (each span is checked as a scene of its own)
         for i, pl in enumerate(loads):
             if not isinstance(pl, PointLoad):
                 raise InvalidSceneError(f"point_loads[{i}] must be a jaxstrip.PointLoad, got {type(pl).__name__}")
@@ -336,15 +332,18 @@ class Scene:
             if isinstance(self.strip, Strip) and _concrete(self.strip.density) and not float(self.strip.density) > 0:
                 raise InvalidSceneError("scene gravity needs the strip's mass: give Strip(density=...) (mass per unit "
                                         "volume), or a load per unit length as distributed_load=")
-        if self.end is None:
-            return  # (a free end: nothing to reach)
-        if self.end_force is not None:
+        if self.end_force is not None:  # (with an end clamp: refused above at a free end)
             force = _scene_vector(self.end_force, "end_force")
             object.__setattr__(self, "end_force", force)
             if _concrete(force) and not np.linalg.norm(np.asarray(force, dtype=np.float64)) > 0:
                 raise InvalidSceneError(
                     "scene end_force is zero: give a nonzero force (its direction is the line the "
                     "end clamp slides along), or end_force=None for an ordinary clamp")
+        if self.clips:
+            self._check_clips()
+            return  # (each span is checked as a scene of its own: its clamps' distance)
+        if self.end is None:
+            return  # (a free end: nothing to reach)
         leaves = [self.strip.length, self.start.position, self.end.position]
         if self.end_force is not None:
             leaves.append(self.end_force)
@@ -409,7 +408,8 @@ class Scene:
                 strip = dataclasses.replace(self.strip, length=length)
                 out.append(Scene(strip, holds[k], holds[k + 1], end_force=self.end_force if last else None,
                                  distributed_load=self.distributed_load, gravity=self.gravity,
-                                 point_loads=tuple(PointLoad(length, pl.force) for pl in self.point_loads) if last else ()))
+                                 point_loads=tuple(PointLoad(pl.arc_length - cuts[k], pl.force) for pl in self.point_loads)
+                                 if last else ()))
             except InvalidSceneError as e:
                 if not _concrete(length):
                     raise

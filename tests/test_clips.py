@@ -197,6 +197,18 @@ def test_bad_clips_are_one_line_errors(planar, clips, fragment):
     assert "\n" not in str(e.value)
 
 
+def test_point_loads_with_clips_stay_at_the_free_end():
+    """With clips, a point load is still refused anywhere but at the free end (it is not moved to
+    the last span's end), and the one at the free end lands there on the last span."""
+    strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+    start = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
+    clip = js.Clip(0.4, js.Clamp([0.35, 0, 0], [1, 0, 0], [0, 1, 0]))
+    with pytest.raises(js.InvalidSceneError, match="only the free end"):
+        js.Scene(strip, start, None, point_loads=[js.PointLoad(0.5, [0, 0, -1.0])], clips=[clip])
+    last = js.Scene(strip, start, None, point_loads=[js.PointLoad(1.0, [0, 0, -1.0])], clips=[clip]).spans()[-1]
+    assert float(last.point_loads[0].arc_length) == pytest.approx(0.6) == float(last.strip.length)
+
+
 def test_bad_clip_in_a_scene_file_writes_nothing(tmp_path, capsys):
     """A scene file whose clip is farther from the start clamp than the strip between them: exit
     code 2, one error line naming the span, no result file."""
