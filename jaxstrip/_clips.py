@@ -26,7 +26,7 @@ import numpy as np
 
 from ._diagnostics import SolveStats
 from ._scene import Scene
-from ._solution import Reaction, Reactions, SolveError
+from ._solution import Reaction, Reactions, SolveError, _Equilibrium
 from ._solver import MESSAGES, RESULTS
 
 __all__ = ["ClippedSolution", "solve_spans"]
@@ -44,7 +44,7 @@ _ANY = ("singular",)
 
 
 @dataclasses.dataclass(frozen=True)
-class ClippedSolution:
+class ClippedSolution(_Equilibrium):
     """The equilibrium of a scene with clips: one ``Solution`` per span (``spans``), read like a
     Solution of the whole strip.
 
@@ -76,11 +76,6 @@ class ClippedSolution:
         for sol in reversed(self.spans[:-1]):
             r = jnp.where(sol.result != 0, sol.result, r)
         return r
-
-    @property
-    def converged(self):
-        r = self.result
-        return bool(r == 0) if not isinstance(r, jax.core.Tracer) and jnp.ndim(r) == 0 else r == 0
 
     @property
     def reason(self) -> str:
@@ -181,13 +176,6 @@ class ClippedSolution:
             per.append((s + s0, x, d))
         return tuple(self._joined(per))
 
-    def surface(self, n_length: int = 101, n_width: int = 5, *, allow_unconverged: bool = False):
-        """Surface points (n_length, n_width, 3) along the rulings, as ``Solution.surface``."""
-        s, x, d = self.sample(n_length, allow_unconverged=allow_unconverged)
-        b = self.scene.strip.width
-        v = jnp.linspace(-0.5, 0.5, n_width) * b
-        return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
-
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """The fields of ``Solution.fields`` along the whole strip (the spans' samples joined as in
         ``sample``; the curvatures and the Bishop angle of each span are those of its own
@@ -200,11 +188,6 @@ class ClippedSolution:
             f = {key: (v if k == 0 else v[1:]) for key, v in f.items()}
             out = f if out is None else {key: jnp.concatenate([out[key], f[key]]) for key in out}
         return out
-
-    def _check(self, allow_unconverged):
-        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
-            if not bool(np.all(np.asarray(self.result) == 0)):
-                raise SolveError(f"no equilibrium to evaluate: {self.reason}")
 
 
 def _equal(a, b):

@@ -102,25 +102,19 @@ class _Chained:
     def __init__(self, first, second, meanwhile=None, traced_first=None):
         self._first = _Jitted(first)
         self._second = _Jitted(second)
-        # What runs the first part inside a transformation (default: the first program, traced):
-        # a caller's wrapper of ``first_program`` (for example a custom derivative rule whose
-        # primal pass calls the compiled program).
-        self._traced_first = traced_first
+        # What runs the first part inside a transformation: the first program, traced, or the
+        # caller's wrapper ``traced_first(first program)`` (for example a custom derivative rule
+        # whose primal pass calls the compiled program).
+        self._traced_first = self._first if traced_first is None else traced_first(self._first)
         # Called on this thread after the second program's compile, while the first is still
         # compiling on the worker (for example to compile a program a caller will need next).
         self._meanwhile = meanwhile
         self._programs = {}
         functools.update_wrapper(self, first)
 
-    @property
-    def first_program(self):
-        """The first part as a jitted function (its top-level program on concrete arrays)."""
-        return self._first
-
     def __call__(self, *args):
         if not _concrete(args):
-            first = self._first if self._traced_first is None else self._traced_first
-            return self._second(first(*args), *args)
+            return self._second(self._traced_first(*args), *args)
         leaves, tree = jax.tree.flatten(args)
         key = (tree, tuple(_signature(x) for x in leaves))
         programs = self._programs.get(key)
@@ -152,7 +146,4 @@ def jit_chain(first, second, meanwhile=None, traced_first=None):
     """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``);
     ``meanwhile()`` runs while the first still compiles; ``traced_first(chain)`` (optional) makes
     the function that replaces the first part inside transformations."""
-    chain = _Chained(first, second, meanwhile)
-    if traced_first is not None:
-        chain._traced_first = traced_first(chain.first_program)
-    return chain
+    return _Chained(first, second, meanwhile, traced_first)

@@ -317,7 +317,12 @@ def load_scene(path):
     FileNotFoundError / OSError when the file cannot be read.
     """
     path = os.fspath(path)
-    doc = read_scene_document(path)
+    return scene_from_document(read_scene_document(path), path)
+
+
+def scene_from_document(doc: dict, path: str):
+    """``scene_from_dict`` of the document read from the scene file ``path``, its errors prefixed
+    with the path (the command line reads the file once, before it loads JAX)."""
     try:
         return scene_from_dict(doc)
     except InvalidSceneError as e:
@@ -461,7 +466,6 @@ def result_dict(solution, n_samples: int = MIN_SAMPLES) -> dict:
 
     if not isinstance(solution, (Solution, ClippedSolution)):
         raise TypeError(f"solution must be a jaxstrip Solution, got {type(solution).__name__}")
-    clipped = isinstance(solution, ClippedSolution)
     if np.ndim(solution.result) != 0:
         raise ValueError("write_result takes a single Solution, not a batch (vmap) of solutions")
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < MIN_SAMPLES:
@@ -494,7 +498,7 @@ def result_dict(solution, n_samples: int = MIN_SAMPLES) -> dict:
             end: {"force": _plain(getattr(r, end).force), "moment": _plain(getattr(r, end).moment)}
             for end in ("start", "end")
         }
-        if clipped:
+        if r.clips:
             doc["reactions"]["clips"] = [{"force": _plain(c.force), "moment": _plain(c.moment)} for c in r.clips]
     return doc
 

@@ -279,13 +279,12 @@ def _clipped_path(scene, end_poses, distributed_loads, init=None, progress=None,
     paths = []
     for k, span in enumerate(spans):
         last = k == len(spans) - 1
-        kw = dict(options, init=None if init is None else init.spans[k])
+        # (The progress is the last span's steps: the others are followed first.)
+        kw = dict(options, init=None if init is None else init.spans[k], progress=progress if last else None)
         if end_poses is not None:
             paths.append(path(span, list(end_poses) if last else [span.end] * n, **kw))
         else:
             paths.append(path(span, distributed_loads=distributed_loads, **kw))
-        if progress is not None:
-            progress(k + 1, len(spans))
     scenes, sols, energy, stab = [], [], [], []
     for i in range(n):
         members = [p.solutions[i] for p in paths]

@@ -76,8 +76,32 @@ class _Meta:
         return isinstance(other, _Meta) and self.key() == other.key()
 
 
+class _Equilibrium:
+    """What a Solution and a ClippedSolution (``_clips``) share, from their ``result``, ``reason``,
+    ``scene`` and ``sample``: whether they converged, the refusal to evaluate a failed solve, and
+    the surface along the rulings."""
+
+    @property
+    def converged(self):
+        r = self.result
+        return bool(r == 0) if not isinstance(r, jax.core.Tracer) and jnp.ndim(r) == 0 else r == 0
+
+    def surface(self, n_length: int = 101, n_width: int = 5, *, allow_unconverged: bool = False):
+        """Surface points (n_length, n_width, 3) at the arc lengths of ``sample`` and uniform width
+        coordinate v in [-b/2, b/2] along the rulings: phi(s, v) = gamma(s) + v d(s)."""
+        s, x, d = self.sample(n_length, allow_unconverged=allow_unconverged)
+        b = self.scene.strip.width
+        v = jnp.linspace(-0.5, 0.5, n_width) * b
+        return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
+
+    def _check(self, allow_unconverged):
+        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
+            if not bool(np.all(np.asarray(self.result) == 0)):
+                raise SolveError(f"no equilibrium to evaluate: {self.reason}")
+
+
 @dataclasses.dataclass(frozen=True)
-class Solution:
+class Solution(_Equilibrium):
     """An equilibrium (or a failed attempt: check ``converged``).
 
     Batched Solutions (from ``sweep`` or ``jax.vmap``) have a leading batch axis on every array;
@@ -120,11 +144,6 @@ class Solution:
     # The same Hessian in its structure (``_structured.SpanHessian``) where the solve kept it so
     # (many control values): a warm start from this Solution starts from it.
     span_hessian: object = None
-
-    @property
-    def converged(self):
-        r = self.result
-        return bool(r == 0) if not isinstance(r, jax.core.Tracer) and jnp.ndim(r) == 0 else r == 0
 
     @property
     def reason(self) -> str:
@@ -193,14 +212,6 @@ class Solution:
         self._check(allow_unconverged)
         return _sample(self, n)
 
-    def surface(self, n_length: int = 101, n_width: int = 5, *, allow_unconverged: bool = False):
-        """Surface points (n_length, n_width, 3) at uniform arc length and uniform width
-        coordinate v in [-b/2, b/2] along the rulings: phi(s, v) = gamma(s) + v d(s)."""
-        s, x, d = self.sample(n_length, allow_unconverged=allow_unconverged)
-        b = self.scene.strip.width
-        v = jnp.linspace(-0.5, 0.5, n_width) * b
-        return s, v, x[:, None, :] + v[None, :, None] * d[:, None, :]
-
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
         (times L, dimensionless), d0, the Bishop angle sigma of the width direction (rad,
@@ -212,10 +223,6 @@ class Solution:
         self._check(allow_unconverged)
         return _fields(self, n)
 
-    def _check(self, allow_unconverged):
-        if not allow_unconverged and not isinstance(self.result, jax.core.Tracer):
-            if not bool(np.all(np.asarray(self.result) == 0)):
-                raise SolveError(f"no equilibrium to evaluate: {self.reason}")
 
 
 def _solution_flatten(sol):

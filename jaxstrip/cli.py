@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tomllib
 
 __all__ = ["main"]
 
@@ -237,7 +236,7 @@ def _load(path):
     from ._input import InvalidSceneError, read_scene_document
 
     try:
-        read_scene_document(path)
+        doc = read_scene_document(path)
     except FileNotFoundError:
         return None, f"scene file {path} not found"
     except IsADirectoryError:
@@ -246,19 +245,12 @@ def _load(path):
         return None, _one_line(e)
     except OSError as e:
         return None, f"cannot read scene file {path}: {e.strerror or e}"
-    from ._io import load_scene
-    from ._scene import InvalidSceneError
+    from ._io import scene_from_document
 
     try:
-        return load_scene(path), None
-    except FileNotFoundError:
-        return None, f"scene file {path} not found"
-    except IsADirectoryError:
-        return None, f"scene file {path} is a directory"
-    except (InvalidSceneError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        return scene_from_document(doc, path), None
+    except InvalidSceneError as e:
         return None, _one_line(e)
-    except OSError as e:
-        return None, f"cannot read scene file {path}: {e.strerror or e}"
 
 
 def _outputs_ok(args, pairs):
