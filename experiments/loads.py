@@ -335,8 +335,9 @@ print(sol.reactions.clips[0].force, [span.energy for span in sol.spans])
 A clip holds every degree of freedom of the cross-section's centre line, so the strip on either
 side of it is a strip clamped at both ends, and `solve` solves the spans one by one
 (`scene.spans()`, each with the options given and its own model choice, start and resolution
-check) and returns a `js.ClippedSolution`: `energy`, `stats["potential"]` and the iterations are
-the sums over the spans, `converged` means every span converged, `reactions.clips[i]` is the force
+check) and returns a `js.ClippedSolution`: `energy` and the iterations are the sums over the
+spans, `stats["potential"]` is the strip's total potential (the loads' work measured from the
+strip's start, as without clips), `converged` means every span converged, `reactions.clips[i]` is the force
 and moment clip i exerts on the strip (the sum of its two spans' reactions), `sample` and `fields`
 run along the whole strip, `spans[k]` is span k's Solution.  Solves are differentiable in a clip's
 pose and in its arc length (which sets the spans' lengths), and vmap over them; `init=` a

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._diagnostics import SolveStats
+from ._loads import distributed_load
 from ._scene import Scene
 from ._solution import Reaction, Reactions, SolveError, _Equilibrium
 from ._solver import MESSAGES, RESULTS
@@ -119,9 +120,28 @@ class ClippedSolution(_Equilibrium):
             else:
                 same = all(_equal(v, values[0]) for v in values)
                 out[name] = values[0] if same else list(values)
+        out["potential"] = self._potential(out["potential"])
         out["converged"] = self.converged
         out["reason"] = None if isinstance(self.result, jax.core.Tracer) else self.reason
         return SolveStats(**out)
+
+    def _potential(self, summed):
+        """The strip's total potential from the spans': each span's loads do work relative to its
+        own start point, the strip's relative to the strip's start (``Scene``), so the sum is
+        corrected by the loads' resultants times the spans' start offsets."""
+        p0 = self.scene.start.position
+        q = distributed_load(self.spans[0].scene)
+        total = summed
+        for k, sol in enumerate(self.spans):
+            sc = sol.scene
+            offset = sc.start.position - p0
+            force = jnp.zeros(3) if q is None else q * sc.strip.length
+            if sc.end_force is not None:
+                force = force + sc.end_force
+            for pl in sc.point_loads:  # (at a free end: the last span's)
+                force = force + pl.force
+            total = total - jnp.sum(force * offset, axis=-1)
+        return total
 
     # ------------------------------------------------------------------ batches (sweep, vmap)
     def __len__(self):

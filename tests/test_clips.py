@@ -101,6 +101,16 @@ def test_a_cantilever_beyond_a_clip_matches_the_shooting_solution():
     np.testing.assert_allclose(lift, q * 1.0, rtol=1e-9)
     np.testing.assert_allclose(float(cs.reactions.clips[0].force[2]) - float(cs.spans[0].reactions.end.force[2]),
                                q * ell, rtol=1e-9)
+    # The total potential is the strip's, E - int q . (gamma - start.position) ds with the work
+    # measured from the strip's start (not from each span's): the work by Simpson's rule on
+    # 1001 samples of each span.
+    work = 0.0
+    for sp in cs.spans:
+        s, x, _ = sp.sample(1001)
+        f = (np.asarray(x) - np.asarray(start.position)) @ np.array([0.0, 0.0, -q])
+        hs = float(s[1] - s[0])
+        work += hs / 3.0 * (f[0] + f[-1] + 4.0 * f[1:-1:2].sum() + 2.0 * f[2:-1:2].sum())
+    np.testing.assert_allclose(float(cs.stats["potential"]), float(cs.energy) - work, rtol=1e-10)
 
 
 def test_derivatives_in_the_clip_pose_and_arc_length(planar):
