@@ -13,6 +13,7 @@ import pytest
 
 import jaxstrip as js
 from jaxstrip.reference import lateral_buckling_load, loaded_cantilever
+from conftest import jit
 
 STRIP = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
 B = float(STRIP.bending_stiffness)
@@ -375,9 +376,11 @@ def test_point_force_derivatives_through_the_end_pose_equal_autodiff():
     problem = make_darboux_problem(js.Discretisation(), js.Model(), loads=loads_of(scene))
     data = scene_data(scene)
     z = jnp.asarray(np.random.default_rng(1).normal(size=problem.n_free)) * 0.3
-    g, c, H, C = problem.derivatives(z, data, jnp.zeros(0), 10.0)
+    # (Each side one jitted program: op by op, the autodiff Hessian through the integrator's
+    # scans takes about a minute.)
+    g, c, H, C = jit(problem.derivatives)(z, data, jnp.zeros(0), 10.0)
     assert c.shape == (0,) and C.shape == (0, problem.n_free)
-    g_ad = jax.grad(problem.objective)(z, data, jnp.zeros(0), 10.0)
-    H_ad = jax.hessian(problem.lagrangian)(z, data, jnp.zeros(0))
+    g_ad, H_ad = jit(lambda z, d: (jax.grad(problem.objective)(z, d, jnp.zeros(0), 10.0),
+                                   jax.hessian(problem.lagrangian)(z, d, jnp.zeros(0))))(z, data)
     np.testing.assert_allclose(g, g_ad, rtol=0, atol=1e-12 * np.abs(g_ad).max())
     np.testing.assert_allclose(H, H_ad, rtol=0, atol=1e-12 * np.abs(H_ad).max())
