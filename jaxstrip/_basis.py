@@ -14,14 +14,81 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import BSpline
 
-__all__ = ["Basis", "make_basis", "evaluate_basis"]
+__all__ = ["Basis", "make_basis", "evaluate_basis", "element_breaks"]
 
 
-def clamped_uniform_knots(n: int, p: int) -> np.ndarray:
-    """Open uniform knot vector with ``n`` basis functions of degree ``p`` on [0, 1]."""
-    n_elem = n - p
-    inner = np.linspace(0.0, 1.0, n_elem + 1)
-    return np.concatenate([np.zeros(p), inner, np.ones(p)])
+def element_breaks(n_elem: int, grading: float = 0.0) -> np.ndarray:
+    r"""The knot spans' boundaries (n_elem + 1,) on [0, 1]: uniform, or graded towards both ends,
+
+        u_i = x_i - g sin(2 pi x_i) / (2 pi),   x_i = i / n_elem,
+
+    a smooth map whose spans shrink to (1 - g) / n_elem at the ends and grow to (1 + g) / n_elem
+    in the middle (boundary layers at the clamps, for example the ruling angle's, whose width
+    is of the order of the strip's width).  Halving every span (x on the twice finer grid) keeps
+    the coarse breaks, so refinements are nested."""
+    x = np.linspace(0.0, 1.0, n_elem + 1)
+    if grading == 0.0:
+        return x
+    u = x - grading * np.sin(2.0 * np.pi * x) / (2.0 * np.pi)
+    u[0], u[-1] = 0.0, 1.0
+    return u
+
+
+def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = ()) -> np.ndarray:
+    """Open knot vector with ``n`` basis functions of degree ``p`` on [0, 1] (``knot_layout``)."""
+    return knot_layout(n, p, grading, kinks)[0]
+
+
+def _piece_spans(n_elem: int, lengths: tuple) -> np.ndarray:
+    """Knot spans per piece: in proportion to the pieces' lengths, at least one each; for even
+    n_elem twice the split of n_elem / 2 (where that one exists), so that halving every span
+    (``_resolution.refined``) gives nested knots."""
+    K1 = len(lengths)
+    if n_elem % 2 == 0 and n_elem // 2 >= K1:
+        return 2 * _piece_spans(n_elem // 2, lengths)
+    lengths = np.asarray(lengths)
+    m = np.maximum(1, np.floor(n_elem * lengths).astype(int))
+    while m.sum() < n_elem:
+        m[np.argmax(lengths / m)] += 1
+    while m.sum() > n_elem:
+        m[np.argmax(np.where(m > 1, m / lengths, -np.inf))] -= 1
+    return m
+
+
+@functools.lru_cache(maxsize=256)
+def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = ()):
+    """(knots, bounds, first) of ``n`` clamped B-splines of degree ``p``: the knot vector, the knot
+    spans' boundaries (n_elem + 1,) and the first non-zero basis function of each span (n_elem,).
+
+    Without kinks the spans are ``element_breaks(n - p, grading)`` with simple interior knots.
+    At each kink (an arc length in (0, 1) where the fields may have a corner: an interior point
+    load, whose force makes the curvature's slope jump) the knot has multiplicity p, so the
+    splines are only continuous there; the n - p - (p - 1) K spans are shared between the K + 1
+    pieces between kinks in proportion to their lengths (at least one each), uniform (or graded)
+    within each piece."""
+    if not kinks:
+        bounds = element_breaks(n - p, grading)
+        return np.concatenate([np.zeros(p), bounds, np.ones(p)]), bounds, np.arange(n - p)
+    K = len(kinks)
+    n_elem = n - p - (p - 1) * K
+    if n_elem < K + 1:
+        raise ValueError(f"{n} control values of degree {p} leave {n_elem} knot spans for {K + 1} pieces between "
+                         f"kinks; give n_control >= {p + (p - 1) * K + K + 1}")
+    cuts = np.concatenate([[0.0], np.asarray(kinks, float), [1.0]])
+    lengths = np.diff(cuts)
+    m = _piece_spans(n_elem, tuple(lengths))
+    pieces = [cuts[k] + lengths[k] * element_breaks(int(m[k]), grading) for k in range(K + 1)]
+    bounds = np.concatenate([pieces[0]] + [piece[1:] for piece in pieces[1:]])
+    bounds[0], bounds[-1] = 0.0, 1.0
+    inner = []
+    for k, piece in enumerate(pieces):
+        inner += list(piece[1:-1])
+        if k < K:
+            inner += [cuts[k + 1]] * p
+    knots = np.concatenate([np.zeros(p + 1), inner, np.ones(p + 1)])
+    assert len(knots) == n + p + 1
+    first = np.searchsorted(knots, bounds[:-1], side="right") - 1 - p
+    return knots, bounds, first
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -37,6 +104,10 @@ class Basis:
       element    (Q,)          element index e of each point; its non-zero basis functions are
                                e, ..., e + p
       integral   (n,)          integral of each basis function over [0, 1]
+      grading    float         the knots' grading (``element_breaks``; 0: uniform)
+      kinks      tuple         arc lengths of the knots of multiplicity p (``knot_layout``)
+      bounds     (n_elem + 1,) the knot spans' boundaries
+      first      (n_elem,)     the first non-zero basis function of each span (e without kinks)
     """
 
     n: int
@@ -49,10 +120,19 @@ class Basis:
     local: np.ndarray
     element: np.ndarray
     integral: np.ndarray
+    grading: float = 0.0
+    kinks: tuple = ()
+    bounds: np.ndarray | None = None
+    first: np.ndarray | None = None
 
     @property
     def n_elem(self) -> int:
-        return self.n - self.degree
+        return self.n - self.degree - (self.degree - 1) * len(self.kinks)
+
+    @property
+    def uniform(self) -> bool:
+        """Uniform spans with simple knots (the tables' exact uniform formulas apply)."""
+        return self.grading == 0.0 and not self.kinks
 
     def greville(self) -> np.ndarray:
         """Greville abscissae (knot averages): where control values sit along [0, 1]."""
@@ -67,8 +147,9 @@ def _design(knots: np.ndarray, p: int, u: np.ndarray, nu: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def make_basis(n: int, degree: int, n_gauss: int) -> Basis:
-    """Build the basis tables for ``n`` control values of degree ``degree``.
+def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: tuple = ()) -> Basis:
+    """Build the basis tables for ``n`` control values of degree ``degree`` on knots of the given
+    ``grading`` and ``kinks`` (``knot_layout``).
 
     ``n_gauss`` Gauss–Legendre points per knot span integrate polynomials of degree
     2 n_gauss - 1 exactly; the energy density is rational in the control values, so the rule is
@@ -80,36 +161,45 @@ def make_basis(n: int, degree: int, n_gauss: int) -> Basis:
         raise ValueError(
             f"need at least degree + 4 = {degree + 4} control points per field, got {n}"
         )
-    knots = clamped_uniform_knots(n, degree)
-    n_elem = n - degree
+    knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks))
+    n_elem = len(bounds) - 1
     xg, wg = np.polynomial.legendre.leggauss(n_gauss)
-    h = 1.0 / n_elem
-    left = np.arange(n_elem) * h
-    u = (left[:, None] + 0.5 * h * (xg[None, :] + 1.0)).ravel()
-    weight = np.tile(0.5 * h * wg, n_elem)
+    if grading == 0.0 and not kinks:  # (uniform: the spans' left ends and lengths exactly as i / n_elem and 1 / n_elem)
+        h = np.full(n_elem, 1.0 / n_elem)
+        left = np.arange(n_elem) * h
+    else:
+        h = np.diff(bounds)
+        left = bounds[:-1]
+    u = (left[:, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel()
+    weight = (0.5 * h[:, None] * wg[None, :]).ravel()
     element = np.repeat(np.arange(n_elem), n_gauss)
     values = np.stack([_design(knots, degree, u, k) for k in range(3)])
-    cols = element[:, None] + np.arange(degree + 1)[None, :]
+    cols = first[element][:, None] + np.arange(degree + 1)[None, :]
     local = np.take_along_axis(values, np.broadcast_to(cols, (3,) + cols.shape), axis=2)
     # Every row of the dense table must be supported on exactly these p + 1 columns.
     assert np.allclose(np.abs(values).sum(axis=2), np.abs(local).sum(axis=2))
     integral = values[0].T @ weight
-    return Basis(n, degree, n_gauss, knots, u, weight, values, local, element, integral)
+    return Basis(n, degree, n_gauss, knots, u, weight, values, local, element, integral, float(grading),
+                 tuple(kinks), bounds, first)
 
 
 @functools.lru_cache(maxsize=64)
-def _span_polynomials(n: int, degree: int) -> np.ndarray:
+def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = ()) -> np.ndarray:
     """Power-basis coefficients C[e, a, k] of the p + 1 non-zero basis functions on span e:
-    N_{e+a}(u) = sum_k C[e, a, k] x^k with x = (u - u_e) / h in [0, 1] (uniform spans)."""
+    N_{first_e+a}(u) = sum_k C[e, a, k] x^k with x = (u - u_e) / h_e in [0, 1]."""
     p = degree
-    knots = clamped_uniform_knots(n, p)
-    n_elem = n - p
+    knots, bounds, first = knot_layout(n, p, grading, kinks)
+    n_elem = len(bounds) - 1
+    uniform = grading == 0.0 and not kinks
     x = np.linspace(0.0, 1.0, p + 1)
     vander = np.vander(x, p + 1, increasing=True)
     C = np.zeros((n_elem, p + 1, p + 1))
     for e in range(n_elem):
-        u = (e + x) / n_elem
-        vals = _design(knots, p, u, 0)[:, e : e + p + 1]  # (p+1 points, p+1 functions)
+        u = (e + x) / n_elem if uniform else bounds[e] + x * (bounds[e + 1] - bounds[e])
+        # (At the span's right end the design matrix takes the next span's value for a
+        # discontinuous basis; the polynomial is fitted on the span's closed interval from inside.)
+        u = np.minimum(u, np.nextafter(bounds[e + 1], 0.0)) if not uniform else u
+        vals = _design(knots, p, u, 0)[:, first[e] : first[e] + p + 1]  # (p+1 points, p+1 functions)
         C[e] = np.linalg.solve(vander, vals).T
     return C
 
@@ -117,22 +207,32 @@ def _span_polynomials(n: int, degree: int) -> np.ndarray:
 def evaluate_basis(basis: Basis, u, nu: int = 0):
     """Dense basis rows d^nu N_i / du^nu at traced parameters ``u`` (any shape), in JAX.
 
-    Uses the exact per-span power-basis form of the uniform clamped B-splines: one gather and a
-    small polynomial evaluation, cheap to compile and to differentiate.
+    Uses the exact per-span power-basis form of the clamped B-splines: one gather and a small
+    polynomial evaluation, cheap to compile and to differentiate.
     """
     n, p = basis.n, basis.degree
-    n_elem = n - p
-    C = jnp.asarray(_span_polynomials(n, p))
+    n_elem = basis.n_elem
+    C = jnp.asarray(_span_polynomials(n, p, basis.grading, basis.kinks))
     u = jnp.asarray(u)
     flat = jnp.ravel(u)
-    e = jnp.clip(jnp.floor(flat * n_elem).astype(int), 0, n_elem - 1)
-    x = flat * n_elem - e
+    if basis.uniform:
+        e = jnp.clip(jnp.floor(flat * n_elem).astype(int), 0, n_elem - 1)
+        x = flat * n_elem - e
+        scale = float(n_elem) ** nu
+        first = e
+    else:
+        bounds = jnp.asarray(basis.bounds)
+        e = jnp.clip(jnp.searchsorted(bounds, flat, side="right") - 1, 0, n_elem - 1)
+        width = bounds[e + 1] - bounds[e]
+        x = (flat - bounds[e]) / width
+        scale = (1.0 / width[:, None]) ** nu
+        first = jnp.asarray(basis.first)[e]
     k = np.arange(p + 1)
-    # d^nu/dx^nu x^k = k!/(k-nu)! x^(k-nu); du = dx / n_elem.
+    # d^nu/dx^nu x^k = k!/(k-nu)! x^(k-nu); du = h_e dx.
     fact = np.array([np.prod(np.arange(kk - nu + 1, kk + 1)) if kk >= nu else 0.0 for kk in k])
     powers = jnp.where(k[None, :] >= nu, x[:, None] ** np.maximum(k - nu, 0)[None, :], 0.0)
-    local = jnp.einsum("mak,mk->ma", C[e], powers * fact[None, :]) * float(n_elem) ** nu
+    local = jnp.einsum("mak,mk->ma", C[e], powers * fact[None, :]) * scale
     rows = jnp.zeros((flat.shape[0], n), dtype=local.dtype)
-    cols = e[:, None] + jnp.arange(p + 1)[None, :]
+    cols = first[:, None] + jnp.arange(p + 1)[None, :]
     rows = rows.at[jnp.arange(flat.shape[0])[:, None], cols].set(local)
     return rows.reshape(u.shape + (n,))

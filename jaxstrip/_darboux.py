@@ -51,7 +51,7 @@ from ._geometry import frame_matrix
 from ._energy import bending_density, regularity_variable
 from ._kinematics import TWIST, Kinematics, _moved, make_kinematics
 from ._lie import MAGNUS_NODES
-from ._loads import NO_LOADS, Loads, load_points
+from ._loads import LOAD_GAUSS, NO_LOADS, Loads, load_points
 from ._ribbon_energy import RibbonParams, ribbon_density
 from ._problem import equal_by_settings
 from ._resolution import ISOMETRY_TOLERANCE
@@ -147,6 +147,9 @@ class DarbouxProblem:
     load_step: np.ndarray | None = None
     load_h: np.ndarray | None = None
     load_basis: np.ndarray | None = None
+    # The integration nodes of the interior point loads (K,): the steps' start points at the
+    # discretisation's kinks, where the loads act.
+    point_nodes: np.ndarray | None = None
 
     @property
     def formulation(self):
@@ -164,7 +167,7 @@ class DarbouxProblem:
     @property
     def supports_structured(self):
         # (The loads' Hessians are dense: autodiff through the integration.)
-        return not (self.loads.distributed or self.loads.tip)
+        return not (self.loads.distributed or self.loads.tip or self.loads.points)
     # Intrinsic unknowns (kappa_n, d0): isometric by construction, the end clamp's conditions are
     # all the constraints.
     intrinsic = True
@@ -180,7 +183,7 @@ class DarbouxProblem:
 
     @property
     def evaluates_from_constraints(self):
-        return not (self.loads.distributed or self.loads.tip)  # (the loads' work needs its own terms)
+        return not (self.loads.distributed or self.loads.tip or self.loads.points)  # (the loads' work needs its own terms)
 
     @property
     def supports_exact_start(self):
@@ -346,11 +349,14 @@ class DarbouxProblem:
         R, p = self.end_transform(control, data)
         # (The distributed load's points in the start clamp's axes, placed by each scene.)
         X = self._load_positions_local(control, data) if self.loads.distributed else None
+        Xp = self._point_positions_local(control, data) if self.loads.points else None
 
         def f(d):
             c, load = self._end_terms(*self._placed(R, p, d), d)
             if X is not None:
                 load = load + self._distributed_work(X, d)
+            if Xp is not None:
+                load = load + self._point_work(Xp, d)
             return load + jnp.dot(lam, c) + 0.5 * mu * jnp.dot(c, c)
 
         return f
@@ -411,7 +417,9 @@ class DarbouxProblem:
         data0 = dataclasses.replace(data, wbar=old.wbar, kg0=old.kg0, p0=shift, t0=old.t0, e0=old.e0,
                                     p1=shift + old.p1, t1=old.t1, e1=old.e1, f1=f_start,
                                     q=old.q if old.q is not None else data.q,
-                                    tip=old.tip if old.tip is not None else data.tip)
+                                    tip=old.tip if old.tip is not None else data.tip,
+                                    points=(old.points if old.points is not None and old.points.shape == data.points.shape
+                                            else data.points))
         return control, data0
 
     # ------------------------------------------------------------------ functional
@@ -441,11 +449,26 @@ class DarbouxProblem:
         return out + self.distributed_potential(z, data)
 
     def distributed_potential(self, z, data):
-        """-q . int_0^1 gamma ds (units B / L), by Gauss-Legendre quadrature on every integration
-        step (``_loads.load_points``); zero without a distributed load."""
-        if not self.loads.distributed:
-            return jnp.zeros((), z.dtype)
-        return self._distributed_work(self._load_positions_local(self.expand(z), data), data)
+        """The potential of the loads along the strip (units B / L): -q . int_0^1 gamma ds, by
+        Gauss-Legendre quadrature on every integration step (``_loads.load_points``), and the
+        interior point forces' -sum_k F_k . gamma(s_k) at their integration nodes (knots of
+        multiplicity p, ``Discretisation.kinks``); zero without either."""
+        out = jnp.zeros((), z.dtype)
+        control = self.expand(z)
+        if self.loads.distributed:
+            out = out + self._distributed_work(self._load_positions_local(control, data), data)
+        if self.loads.points:
+            out = out + self._point_work(self._point_positions_local(control, data), data)
+        return out
+
+    def _point_positions_local(self, control, data):
+        """The centre line at the interior point loads, in the start clamp's axes (K, 3)."""
+        return self.node_poses(control, self._at_origin(data))[1][np.asarray(self.point_nodes)]
+
+    def _point_work(self, X, d):
+        """-sum_k F_k . gamma(s_k), the local points X placed by the scene d's start clamp (in the
+        scene's axes, so that the start clamp's reaction balances the forces)."""
+        return -jnp.sum(d.points * (d.p0 + X @ frame_matrix(d.t0, d.e0).T))
 
     def _load_positions_local(self, control, data):
         """The centre line at the load's quadrature points, in the start clamp's axes (its frame
@@ -675,8 +698,8 @@ class DarbouxProblem:
 
     def _load_derivatives(self, z, data):
         """Gradient and Hessian of ``distributed_potential`` (autodiff through the integration;
-        zeros without a distributed load)."""
-        if not self.loads.distributed:
+        zeros without loads along the strip)."""
+        if not (self.loads.distributed or self.loads.points):
             N = self.n_free
             return jnp.zeros((N,), z.dtype), jnp.zeros((N, N), z.dtype)
         return jax.grad(self.distributed_potential)(z, data), jax.hessian(self.distributed_potential)(z, data)
@@ -810,14 +833,19 @@ class DarbouxProblem:
 def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False,
                          loads: Loads = NO_LOADS) -> DarbouxProblem:
     n, p = disc.n_control, disc.degree
-    basis = make_basis(n, p, disc.n_gauss)
+    basis = make_basis(n, p, disc.n_gauss, disc.grading, disc.kinks)
     interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
     n_free = n + len(interior_d0)
     # The regularity check grid (16 points per span), where the diagnostics sample the pose too.
-    grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
+    if basis.uniform:
+        grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
+        check_span = np.minimum(np.floor(grid * basis.n_elem).astype(int), basis.n_elem - 1)
+    else:
+        b = basis.bounds
+        grid = np.concatenate([(b[:-1, None] + np.diff(b)[:, None] * np.arange(16)[None, :] / 16).ravel(), [1.0]])
+        check_span = np.minimum(np.arange(len(grid)) // 16, basis.n_elem - 1)
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
-    check_span = np.minimum(np.floor(grid * basis.n_elem).astype(int), basis.n_elem - 1)
-    check_cols = check_span[:, None] + np.arange(p + 1)[None, :]
+    check_cols = basis.first[check_span][:, None] + np.arange(p + 1)[None, :]
     check_local = np.take_along_axis(check_basis, np.broadcast_to(check_cols[None], (2,) + check_cols.shape), axis=2)
     assert np.allclose(np.abs(check_basis).sum(axis=2), np.abs(check_local).sum(axis=2))
     free_full = np.concatenate([np.arange(n), n + interior_d0])
@@ -827,13 +855,20 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     load_s = load_w = load_step = load_h = load_basis = None
     if loads.distributed:
         N = kinematics.n_steps
-        load_s, load_w = load_points(N)
-        load_step = np.minimum(np.floor(load_s * N).astype(int), N - 1)
-        load_h = load_s - load_step / N
-        nodes = load_step[:, None] / N + load_h[:, None] * MAGNUS_NODES[None, :]
+        load_s, load_w = load_points(kinematics.step_start)
+        load_step = np.repeat(np.arange(N), LOAD_GAUSS)
+        start = kinematics.step_start[load_step]
+        load_h = load_s - start
+        nodes = start[:, None] + load_h[:, None] * MAGNUS_NODES[None, :]
         load_basis = _design(basis.knots, p, nodes.ravel(), 0).reshape(len(load_s), len(MAGNUS_NODES), n)
+    point_nodes = None
+    if loads.points:
+        if not set(loads.points) <= set(disc.kinks):
+            raise ValueError(f"interior point loads at {loads.points} need their arc lengths among the discretisation's "
+                             f"kinks, got {disc.kinks}")
+        point_nodes = np.array([int(np.argmin(np.abs(kinematics.step_start - k))) for k in loads.points])
     return DarbouxProblem(disc=disc, model=model, kinematics=kinematics, n_free=n_free,
                           n_constraints=0 if loads.free_end else (5 if loaded else 6), groups=np.arange(n_free),
                           check_basis=check_basis, check_local=check_local, check_cols=check_cols, free_full=free_full,
                           loaded=bool(loaded), loads=loads, load_s=load_s, load_w=load_w, load_step=load_step,
-                          load_h=load_h, load_basis=load_basis)
+                          load_h=load_h, load_basis=load_basis, point_nodes=point_nodes)

@@ -140,6 +140,18 @@ class Kinematics:
     uses_local_basis: Callable[[int], bool]
     # tau_g as a function of the two fields (``RulingTorsion``).
     torsion: RulingTorsion = RULING_TORSION
+    # The steps' start points s_j (N + 1,) (with s_N = 1) and lengths (N,): ``substeps`` equal
+    # steps per knot span (uniform knots: j / N and 1 / N).
+    step_start: np.ndarray | None = None
+    step_h: np.ndarray | None = None
+
+    @property
+    def graded(self) -> bool:
+        return not self.basis.uniform
+
+    def _h(self):
+        """The steps' lengths, broadcastable against (N, 6) twists: 1 / N, or (N, 1) when graded."""
+        return jnp.asarray(self.step_h)[:, None] if self.graded else 1.0 / self.n_steps
 
     @property
     def n(self):
@@ -183,10 +195,11 @@ class Kinematics:
         """(R, p) of every integration step, (N, 3, 3) and (N, 3), in the body axes at its start."""
         k, a = control
         at_nodes = self._at_points(self.step_basis, self.step_local, self.step_cols[:, None, :], None)
-        return self._steps(at_nodes(k), at_nodes(a), data.kg0, 1.0 / self.n_steps)
+        return self._steps(at_nodes(k), at_nodes(a), data.kg0, self._h())
 
     def node_poses(self, control, data):
-        """Frames (N + 1, 3, 3) and positions (N + 1, 3) at s_j = j / N."""
+        """Frames (N + 1, 3, 3) and positions (N + 1, 3) at the steps' start points s_j (j / N
+        on uniform knots)."""
         R, p = self.step_transforms(control, data)
         Rc, pc = prefix_compose(R, p)
         F0 = frame_matrix(data.t0, data.e0)
@@ -220,14 +233,19 @@ class Kinematics:
         """Frames (m, 3, 3) and positions (m, 3) at arc lengths s (m,) in [0, 1]: the pose at the
         integration node below s, then one partial Magnus step."""
         N = self.n_steps
-        j = jnp.clip(jnp.floor(s * N).astype(int), 0, N - 1)
-        s0 = j / N
+        if self.graded:
+            starts = jnp.asarray(self.step_start)
+            j = jnp.clip(jnp.searchsorted(starts, s, side="right") - 1, 0, N - 1)
+            s0 = starts[j]
+        else:
+            j = jnp.clip(jnp.floor(s * N).astype(int), 0, N - 1)
+            s0 = j / N
         hs = s - s0
         nodes = s0[:, None] + hs[:, None] * jnp.asarray(MAGNUS_NODES)[None, :]
         return self.partial_poses(control, data, j, hs, evaluate_basis(self.basis, nodes, 0))
 
     def partial_poses(self, control, data, j, hs, B):
-        """Poses at the points s = j / N + hs (hs < 1 / N): the pose at integration node j, then one
+        """Poses at the points s = s_j + hs (hs below step j's length): the pose at integration node j, then one
         Magnus step of length hs, from the basis values B (m, 3, n) at its Magnus nodes (a static
         table where the points are fixed)."""
         k, a = control
@@ -280,7 +298,16 @@ class Kinematics:
             dd[3 + i, 3 + i, 0] = hbb
             return Jet(xi[:, i], d, jnp.asarray(dd))
 
-        return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
+        if not self.graded:
+            return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
+        # Each Magnus term is linear in h xi (the brackets of h-scaled terms): the step of length
+        # h_j from the nodes' jets scaled by h_j, with h = 1.
+        h = jnp.asarray(self.step_h)
+
+        def scaled(jet):
+            return Jet(h[:, None] * jet.x, h[:, None, None] * jet.d, h[:, None, None, None] * jet.dd)
+
+        return magnus6(scaled(node(0)), scaled(node(1)), scaled(node(2)), 1.0, bracket=jet_bracket)
 
     def step_selection(self, free_full):
         """One-hot (N, 2q, n_free): row a of step j selects its control y_j[a] (the span's q
@@ -416,17 +443,31 @@ def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_ba
     diagnostics' sampling at the arc lengths ``grid`` (the problem's check grid)."""
     n, p = basis.n, basis.degree
     n_steps = basis.n_elem * substeps
-    nodes = (np.arange(n_steps)[:, None] + MAGNUS_NODES[None, :]) / n_steps
+    graded = not basis.uniform
+    if graded:
+        b = basis.bounds
+        step_start = np.concatenate([(b[:-1, None] + np.diff(b)[:, None] * np.arange(substeps)[None, :] / substeps).ravel(),
+                                     [1.0]])
+        step_h = np.diff(step_start)
+        nodes = step_start[:-1, None] + step_h[:, None] * MAGNUS_NODES[None, :]
+    else:
+        step_start, step_h = np.arange(n_steps + 1) / n_steps, np.full(n_steps, 1.0 / n_steps)
+        nodes = (np.arange(n_steps)[:, None] + MAGNUS_NODES[None, :]) / n_steps
     step_basis = _design(basis.knots, p, nodes.ravel(), 0).reshape(n_steps, 3, n)
     span = np.repeat(np.arange(basis.n_elem), substeps)
-    step_cols = span[:, None] + np.arange(p + 1)[None, :]
+    step_cols = basis.first[span][:, None] + np.arange(p + 1)[None, :]
     step_local = np.take_along_axis(step_basis, np.broadcast_to(step_cols[:, None, :], (n_steps, 3, p + 1)), axis=2)
     assert np.allclose(np.abs(step_basis).sum(axis=2), np.abs(step_local).sum(axis=2))
     # The diagnostics' sampling (``sampled_poses``): grid point s = s_j + h, nodes s_j + h c_k,
     # whose s-derivative is c_k.
-    sample_step = np.clip(np.floor(grid * n_steps).astype(int), 0, n_steps - 1)
-    sample_h = grid - sample_step / n_steps
-    sample_nodes = sample_step[:, None] / n_steps + sample_h[:, None] * MAGNUS_NODES[None, :]
+    if graded:
+        sample_step = np.clip(np.searchsorted(step_start, grid, side="right") - 1, 0, n_steps - 1)
+        sample_h = grid - step_start[sample_step]
+        sample_nodes = step_start[sample_step][:, None] + sample_h[:, None] * MAGNUS_NODES[None, :]
+    else:
+        sample_step = np.clip(np.floor(grid * n_steps).astype(int), 0, n_steps - 1)
+        sample_h = grid - sample_step / n_steps
+        sample_nodes = sample_step[:, None] / n_steps + sample_h[:, None] * MAGNUS_NODES[None, :]
     sample_basis = np.stack([_design(basis.knots, p, sample_nodes.ravel(), 0).reshape(len(grid), 3, n),
                              _design(basis.knots, p, sample_nodes.ravel(), 1).reshape(len(grid), 3, n)
                              * MAGNUS_NODES[None, :, None]])
@@ -436,4 +477,4 @@ def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_ba
     assert np.allclose(np.abs(sample_basis).sum(axis=3), np.abs(sample_local).sum(axis=3))
     return Kinematics(basis=basis, substeps=substeps, step_basis=step_basis, step_local=step_local, step_cols=step_cols,
                       sample_step=sample_step, sample_h=sample_h, sample_basis=sample_basis, sample_local=sample_local,
-                      uses_local_basis=uses_local_basis)
+                      uses_local_basis=uses_local_basis, step_start=step_start, step_h=step_h)

@@ -23,7 +23,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load"]
+__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load", "point_kinks"]
 
 # Gauss-Legendre points per integration step of the distributed load's work (Darboux
 # formulation): gamma is smooth within a step (a spline's Magnus integral), so 4 points
@@ -40,15 +40,18 @@ class Loads:
     distributed: a uniform dead load along the strip (``Scene(distributed_load=...)`` or the
       weight, ``Scene(gravity=...)``).
     tip: dead point forces at the free end (``Scene(point_loads=...)``).
+    points: the arc lengths / L inside the strip that carry dead point forces, increasing (each
+      also a kink of the discretisation, ``Discretisation.kinks``: a new position compiles anew).
     """
 
     free_end: bool = False
     distributed: bool = False
     tip: bool = False
+    points: tuple = ()
 
     @property
     def any(self) -> bool:
-        return self.free_end or self.distributed or self.tip
+        return self.free_end or self.distributed or self.tip or bool(self.points)
 
 
 NO_LOADS = Loads()
@@ -57,7 +60,14 @@ NO_LOADS = Loads()
 def loads_of(scene) -> Loads:
     """The static load layout of a scene."""
     return Loads(free_end=scene.end is None, distributed=scene.distributed_load is not None or scene.gravity is not None,
-                 tip=bool(scene.point_loads))
+                 tip=bool(scene.tip_loads()), points=point_kinks(scene))
+
+
+def point_kinks(scene) -> tuple:
+    """The arc lengths / L of the scene's interior point loads (the knots of multiplicity p
+    that ``solve`` puts there)."""
+    L = float(np.asarray(scene.strip.length))
+    return tuple(s / L for s, _ in scene.interior_point_loads())
 
 
 def distributed_load(scene):
@@ -71,10 +81,17 @@ def distributed_load(scene):
     return q
 
 
-def load_points(n_steps: int, per_step: int = LOAD_GAUSS) -> tuple[np.ndarray, np.ndarray]:
-    """Arc lengths (n_steps * per_step,) and weights of Gauss-Legendre quadrature on each of
-    n_steps equal steps of [0, 1]."""
+def load_points(steps, per_step: int = LOAD_GAUSS) -> tuple[np.ndarray, np.ndarray]:
+    """Arc lengths (n_steps * per_step,) and weights of Gauss-Legendre quadrature on each
+    integration step: ``steps`` the number of equal steps of [0, 1], or the steps' start points
+    (N + 1,) with the last at 1."""
     x, w = np.polynomial.legendre.leggauss(per_step)
-    h = 1.0 / n_steps
-    s = (np.arange(n_steps)[:, None] + 0.5 * (x[None, :] + 1.0)) * h
-    return s.ravel(), np.broadcast_to(0.5 * h * w, (n_steps, per_step)).ravel().copy()
+    starts = np.asarray(steps, float)
+    if starts.ndim == 0 or np.allclose(np.diff(starts), 1.0 / (len(starts) - 1), rtol=0, atol=1e-15):
+        n_steps = int(steps) if starts.ndim == 0 else len(starts) - 1
+        h = 1.0 / n_steps
+        s = (np.arange(n_steps)[:, None] + 0.5 * (x[None, :] + 1.0)) * h
+        return s.ravel(), np.broadcast_to(0.5 * h * w, (n_steps, per_step)).ravel().copy()
+    h = np.diff(starts)
+    s = starts[:-1, None] + 0.5 * h[:, None] * (x[None, :] + 1.0)
+    return s.ravel(), (0.5 * h[:, None] * w[None, :]).ravel()

@@ -240,6 +240,12 @@ def _options(method, constraints, stationary, structured, pose_predictor, merit_
                          estimate=estimate)
 
 
+def with_kinks(disc: Discretisation, kinks) -> Discretisation:
+    """The discretisation with knots of multiplicity p at ``kinks`` as well (its own kept)."""
+    merged = tuple(sorted(set(disc.kinks) | set(kinks)))
+    return disc if merged == disc.kinks else dataclasses.replace(disc, kinks=merged)
+
+
 def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None = None,
          discretisation: Discretisation | None = None, constraints: str | None = None, stationary: bool = False,
          penalty=None, ipopt_options=None, tol=None, estimate: bool = True) -> Plan:
@@ -254,6 +260,8 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
     disc = discretisation or (init.meta.problem.disc if init is not None else Discretisation())
     loaded = scene.end_force is not None  # load control: static, like the model
     loads = loads_of(scene)
+    if loads.points:  # (a knot of multiplicity p at every interior point load)
+        disc = with_kinks(disc, loads.points)
     if loaded and method == "ipopt":
         raise InvalidSceneError("end_force (load control) is solved with method='newton' or 'lbfgs'; "
                                 "method='ipopt' supports clamped ends only")

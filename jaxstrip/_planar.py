@@ -116,6 +116,9 @@ class PlanarProblem:
     # uses the quadrature weights times (1 - s_q): int_0^1 gamma = p0 + int_0^1 (1 - s) t ds.
     loads: Loads = NO_LOADS
     load_weight: np.ndarray | None = None
+    # The interior point loads' positions gamma(s_k) = p0 + int_0^{s_k} t ds: the quadrature
+    # weights of the points below each load's arc length (K, Q) (a kink: a knot span boundary).
+    point_weight: np.ndarray | None = None
 
     formulation = "planar"
     solve_start = True  # the start arc is an exact equilibrium
@@ -127,7 +130,7 @@ class PlanarProblem:
 
     @property
     def evaluates_from_constraints(self):
-        return not (self.loads.distributed or self.loads.tip)  # (the merit function needs the loads' work too)
+        return not (self.loads.distributed or self.loads.tip or self.loads.points)  # (the merit needs the loads' work)
     intrinsic = True
     # (Isometric exactly: the sampled surface is the Darboux one with d0 = 0.)
     isometry_tolerance = ISOMETRY_TOLERANCE
@@ -288,6 +291,11 @@ class PlanarProblem:
             v = jnp.asarray(self.load_weight)
             centroid = data.p0 + jnp.dot(v, jnp.cos(theta)) * data.t0 + jnp.dot(v, jnp.sin(theta)) * eta0
             out = out - jnp.dot(data.q, centroid)
+        if self.loads.points:
+            theta = jnp.asarray(self.quad_integral) @ z
+            W = jnp.asarray(self.point_weight)
+            X, Z = W @ jnp.cos(theta), W @ jnp.sin(theta)  # (K,): gamma(s_k) - p0 in (t0, eta0)
+            out = out - jnp.sum(data.points * (data.p0 + X[:, None] * data.t0 + Z[:, None] * eta0))
         return out
 
     def kkt_terms(self, z, lam, data, hessian=True):
@@ -487,13 +495,16 @@ def _integrated_basis(basis, s):
     quadrature of the span-wise polynomials on every span below s and on the partial span)."""
     p = basis.degree
     xg, wg = np.polynomial.legendre.leggauss(p + 1)
-    edges = np.linspace(0.0, 1.0, basis.n_elem + 1)
+    edges = np.linspace(0.0, 1.0, basis.n_elem + 1) if basis.uniform else basis.bounds
     per_span = []
     for a, b in zip(edges[:-1], edges[1:]):
         nodes = a + (b - a) * 0.5 * (xg + 1.0)
         per_span.append(0.5 * (b - a) * (wg @ _design(basis.knots, p, nodes, 0)))
     cum = np.concatenate([np.zeros((1, basis.n)), np.cumsum(per_span, axis=0)])
-    e = np.clip(np.floor(s * basis.n_elem).astype(int), 0, basis.n_elem - 1)
+    if basis.uniform:
+        e = np.clip(np.floor(s * basis.n_elem).astype(int), 0, basis.n_elem - 1)
+    else:
+        e = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, basis.n_elem - 1)
     out = cum[e].copy()
     for i, (si, ei) in enumerate(zip(s, e)):
         a = edges[ei]
@@ -506,12 +517,16 @@ def _integrated_basis(basis, s):
 def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS) -> PlanarProblem:
     base = make_darboux_problem(disc, Model(width_term=model.width_term, clamp_ruling="free"))
     basis = base.basis
-    h = 1.0 / basis.n_elem
+    if basis.uniform:
+        h = np.full(basis.n_elem, 1.0 / basis.n_elem)
+        left = np.arange(basis.n_elem) * h
+    else:
+        h, left = np.diff(basis.bounds), basis.bounds[:-1]
 
     def rule(points):
         xg, wg = np.polynomial.legendre.leggauss(points)
-        return ((np.arange(basis.n_elem)[:, None] * h + h * 0.5 * (xg[None, :] + 1.0)).ravel(),
-                np.tile(0.5 * h * wg, basis.n_elem))
+        return ((left[:, None] + h[:, None] * 0.5 * (xg[None, :] + 1.0)).ravel(),
+                (0.5 * h[:, None] * wg[None, :]).ravel())
 
     s, w = rule(N_QUAD)
     s_check, w_check = rule(N_CHECK)
@@ -519,6 +534,7 @@ def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False
     return PlanarProblem(darboux=base, disc=disc, model=model, n_free=disc.n_control,
                          n_constraints=0 if loads.free_end else (2 if loaded else 3), groups=np.arange(disc.n_control),
                          loaded=bool(loaded), loads=loads, load_weight=w * (1.0 - s),
+                         point_weight=(np.stack([w * (s < k) for k in loads.points]) if loads.points else None),
                          quad_integral=_integrated_basis(basis, s), quad_weight=w,
                          end_integral=_integrated_basis(basis, np.array([1.0]))[0],
                          mass=B0.T @ (wq[:, None] * B0), check_integral=_integrated_basis(basis, s_check),

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis
+from ._input import InvalidSceneError
 from ._energy import local_values, point_quantities, point_quantities_batched
 from ._geometry import clamp_frame, normalise, safe_norm
 from ._loads import NO_LOADS, distributed_load
@@ -40,7 +41,7 @@ GAUGE_WEIGHT = 1e2
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
-    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q", "tip"], meta_fields=[])
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q", "tip", "points"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class SceneData:
     """A scene in dimensionless form: lengths / L, start clamp at the origin, forces in B / L^2.
@@ -70,6 +71,9 @@ class SceneData:
     q: jax.Array = None
     # The dead point force at the free end, F L^2 / B (the sum of ``Scene.point_loads``; zero without).
     tip: jax.Array = None
+    # The dead point forces inside the strip, F L^2 / B (K, 3), one per arc length in increasing
+    # order (``Scene.interior_point_loads``; (0, 3) without).
+    points: jax.Array = None
 
 
 def equal_by_settings(cls):
@@ -93,7 +97,9 @@ def scene_data(scene: Scene) -> SceneData:
         t1, e1, _ = clamp_frame(jnp.asarray(scene.end.tangent, float), jnp.asarray(scene.end.width_direction, float))
         p1 = (jnp.asarray(scene.end.position, float) - p0) / L
     load = distributed_load(scene)
-    tip = sum((jnp.asarray(pl.force, float) for pl in scene.point_loads), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
+    tip = sum((jnp.asarray(pl.force, float) for pl in scene.tip_loads()), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
+    inner = scene.interior_point_loads()
+    points = (jnp.stack([f for _, f in inner]) if inner else jnp.zeros((0, 3))) * L**2 / scene.strip.bending_stiffness
     q = jnp.zeros(3) if load is None else jnp.asarray(load, float) * L**3 / scene.strip.bending_stiffness
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)
@@ -105,7 +111,7 @@ def scene_data(scene: Scene) -> SceneData:
         wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
         kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
         p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1, f1=f1, a1=a1,
-        stretching=ribbon.lam, nu=ribbon.nu, q=q, tip=tip,
+        stretching=ribbon.lam, nu=ribbon.nu, q=q, tip=tip, points=points,
     )
 
 
@@ -555,6 +561,9 @@ class Problem:
 
 @functools.lru_cache(maxsize=32)
 def make_problem(disc: Discretisation, model: Model) -> Problem:
+    if disc.grading != 0.0 or disc.kinks:
+        raise InvalidSceneError("the local formulation runs on uniform knots: it takes no graded knots and no interior "
+                                "point loads; use the default (Darboux) formulation")
     n, p = disc.n_control, disc.degree
     basis = make_basis(n, p, disc.n_gauss)
     interior_gamma = np.arange(2, n - 2)

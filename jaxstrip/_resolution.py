@@ -57,15 +57,20 @@ ENERGY_FLOOR = 1e-9
 
 
 def refined(disc: Discretisation) -> Discretisation:
-    """The discretisation with every knot span halved: 2 (n - p) + p control values per field."""
-    return dataclasses.replace(disc, n_control=2 * (disc.n_control - disc.degree) + disc.degree)
+    """The discretisation with every knot span halved: 2 (n - p) + p control values per field (on
+    graded knots, the same grading: the coarse knots are among the fine ones)."""
+    p, K = disc.degree, len(disc.kinks)
+    n_elem = disc.n_control - p - (p - 1) * K
+    return dataclasses.replace(disc, n_control=2 * n_elem + p + (p - 1) * K)
 
 
 @functools.lru_cache(maxsize=None)
-def _transfer(n_from: int, n_to: int, p: int) -> np.ndarray:
-    knots = clamped_uniform_knots(n_to, p)
+def _transfer(n_from: int, n_to: int, p: int, grading_from: float = 0.0, grading_to: float = 0.0,
+              kinks_from: tuple = (), kinks_to: tuple = ()) -> np.ndarray:
+    knots = clamped_uniform_knots(n_to, p, grading_to, kinks_to)
     g = np.array([knots[i + 1: i + p + 1].mean() for i in range(n_to)])  # the target's Greville abscissae
-    return np.linalg.solve(_design(knots, p, g, 0), _design(clamped_uniform_knots(n_from, p), p, g, 0))
+    return np.linalg.solve(_design(knots, p, g, 0),
+                           _design(clamped_uniform_knots(n_from, p, grading_from, kinks_from), p, g, 0))
 
 
 def transfer(source: Discretisation, target: Discretisation) -> np.ndarray:
@@ -73,7 +78,8 @@ def transfer(source: Discretisation, target: Discretisation) -> np.ndarray:
     degree), by collocation at the target's Greville abscissae: exact where the source's knots
     are among the target's (``prolongation``), the spline interpolant otherwise (a warm start
     from a Solution of another discretisation)."""
-    return _transfer(source.n_control, target.n_control, target.degree)
+    return _transfer(source.n_control, target.n_control, target.degree, source.grading, target.grading,
+                     source.kinks, target.kinks)
 
 
 def prolongation(disc: Discretisation) -> np.ndarray:

@@ -76,19 +76,23 @@ def _pytree_dataclass(cls):
     tracers, ``None`` or axis specs as leaves) never run the user-facing validation.
     """
     cls = dataclasses.dataclass(frozen=True)(cls)
-    names = tuple(f.name for f in dataclasses.fields(cls))
+    static = tuple(getattr(cls, "_static_fields", ()))  # (fields kept as auxiliary data, not leaves)
+    names = tuple(f.name for f in dataclasses.fields(cls) if f.name not in static)
 
     def flatten(obj):
-        return tuple(getattr(obj, n) for n in names), None
+        return tuple(getattr(obj, n) for n in names), tuple(getattr(obj, n) for n in static)
 
-    def unflatten(_, children):
+    def unflatten(aux, children):
         obj = object.__new__(cls)
         for n, c in zip(names, children):
+            object.__setattr__(obj, n, c)
+        for n, c in zip(static, aux or (None,) * len(static)):
             object.__setattr__(obj, n, c)
         return obj
 
     def flatten_with_keys(obj):
-        return tuple((jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in names), None
+        return (tuple((jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in names),
+                tuple(getattr(obj, n) for n in static))
 
     jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     return cls
@@ -217,21 +221,38 @@ class Clamp:
 class PointLoad:
     """A dead point force at arc length ``arc_length`` along the strip (force units, world axes).
 
-    Only the free end is supported (``arc_length`` equal to the strip's length, with
-    ``Scene(end=None)``): at an interior arc length the curvature's slope jumps, which the uniform
-    knots do not resolve, and at a clamped end the clamp carries the load.  ``moment`` must be
-    None (point moments are not supported)."""
+    At a free end (``arc_length`` equal to the strip's length, with ``Scene(end=None)``) it is a
+    load on the end pose.  Inside the strip (0 < arc_length < L) the internal force jumps by the
+    load there and the curvature's slope with it: ``solve`` puts a knot of multiplicity
+    ``degree`` at the load's arc length (``Discretisation.kinks``), so the fields may have a
+    corner there, and adds the load's work F . (gamma(a) - start.position) to the total potential.
+    Loads at one arc length add.  At a clamped end the clamp carries the load (refused), and so
+    does a clip.  The arc length is static (it places a knot: a new value compiles anew, and
+    solves are not differentiable in it); the force is an array leaf.  ``moment`` must be None
+    (point moments are not supported)."""
 
-    arc_length: np.ndarray
+    arc_length: float
     force: np.ndarray
     moment: np.ndarray | None = None
+    # Whether the load acts at the free end rather than inside the strip: set by the Scene that
+    # holds it (None until then).
+    at_end: bool | None = None
+    # The arc length and ``at_end`` are static (Python values, not pytree leaves): they decide
+    # where the strip carries the load (a knot there, or the free end) inside jit and vmap too.
+    _static_fields = ("arc_length", "at_end")
 
     def __post_init__(self):
-        object.__setattr__(self, "arc_length", _as_float(self.arc_length, "point load arc_length"))
+        if isinstance(self.arc_length, jax.core.Tracer):
+            raise InvalidSceneError("a point load's arc_length must be a concrete number (it places a knot); "
+                                    "differentiate and vmap with respect to its force instead")
+        a = np.asarray(self.arc_length, dtype=float)
+        if a.shape != ():
+            raise InvalidSceneError(f"point load arc_length must be a number, got shape {a.shape}")
+        object.__setattr__(self, "arc_length", float(a))
         object.__setattr__(self, "force", _as_float(self.force, "point load force", (3,)))
         if self.moment is not None:
             raise InvalidSceneError("point moments are not supported; give PointLoad(arc_length, force) without moment")
-        if _concrete(self.arc_length, self.force):
+        if _concrete(self.force):
             if not np.isfinite(float(self.arc_length)) or not np.all(np.isfinite(np.asarray(self.force))):
                 raise InvalidSceneError(f"point load arc_length and force must be finite, got "
                                         f"{float(self.arc_length)} and {np.asarray(self.force).tolist()}")
@@ -271,8 +292,8 @@ class Scene:
     rho g h b times the downward unit vector.  ``gravity`` (optional, a 3-vector, acceleration:
     m/s^2 for SI input, e.g. [0, 0, -9.81]) adds the strip's weight rho h b g from
     ``Strip(density=rho)``; with both, the loads add.  ``point_loads`` (optional, a sequence of
-    ``PointLoad``) puts dead point forces at the free end (``end=None``); their work
-    F . (gamma(L) - start.position) enters Pi.  The equilibrium is a stationary point of the total
+    ``PointLoad``) puts dead point forces inside the strip or at a free end (``end=None``); their
+    work F . (gamma(a) - start.position) enters Pi.  The equilibrium is a stationary point of the total
     potential  Pi = E_bending - int_0^L q . (gamma(s) - start.position) ds  (with the end force's
     work below where both are given); ``sol.energy`` stays the bending energy and
     ``sol.stats["potential"]`` is Pi.  Like the clamps it is an array leaf: a new value does not
@@ -310,16 +331,13 @@ class Scene:
         for i, pl in enumerate(loads):
             if not isinstance(pl, PointLoad):
                 raise InvalidSceneError(f"point_loads[{i}] must be a jaxstrip.PointLoad, got {type(pl).__name__}")
-            if self.end is not None:
-                raise InvalidSceneError("a point load at a clamped end is carried by the clamp; point loads need a free "
-                                        "end (end=None), or use end_force for a clamp under load control")
-            if isinstance(self.strip, Strip) and _concrete(pl.arc_length, self.strip.length):
+        if loads and isinstance(self.strip, Strip):
+            self._check_point_loads()
+            if _concrete(self.strip.length):  # (where each load acts, fixed here for every transformation)
                 L = float(np.asarray(self.strip.length))
-                if abs(float(np.asarray(pl.arc_length)) - L) > 1e-12 * L:
-                    raise InvalidSceneError(
-                        f"point_loads[{i}] is at arc length {float(np.asarray(pl.arc_length)):.6g}: only the free end "
-                        f"(arc_length = length = {L:.6g}) is supported; interior point loads need knots at their arc "
-                        "lengths, which the uniform discretisation does not have")
+                object.__setattr__(self, "point_loads", tuple(
+                    dataclasses.replace(pl, at_end=self.end is None and abs(pl.arc_length - L) <= 1e-12 * L)
+                    if pl.at_end is None else pl for pl in loads))
         if self.end is None and self.end_force is not None:
             raise InvalidSceneError("end_force puts an end clamp under load control and needs end=Clamp(...); a free end "
                                     "(end=None) takes no end_force")
@@ -370,6 +388,55 @@ class Scene:
                     "(only the straight segment fits, with an undetermined tension); move the clamps closer"
                 )
 
+    def _check_point_loads(self):
+        """Where the point loads may act: inside the strip, or at a free end (one line each)."""
+        if not _concrete(self.strip.length):
+            return  # (a traced length: checked where the scene is concrete)
+        L = float(np.asarray(self.strip.length))
+        clips = [float(np.asarray(c.arc_length)) for c in self.clips if isinstance(c, Clip) and _concrete(c.arc_length)]
+        seen = []
+        for i, pl in enumerate(self.point_loads):
+            s = pl.arc_length
+            if abs(s - L) <= 1e-12 * L:
+                if self.end is not None:
+                    raise InvalidSceneError(f"point_loads[{i}] is at the clamped end (arc length {s:.6g}): the clamp "
+                                            "carries it; put it inside the strip, free the end (end=None), or use "
+                                            "end_force for a clamp under load control")
+                continue
+            if not 0.0 < s < L:
+                raise InvalidSceneError(f"point_loads[{i}] is at arc length {s:.6g}: a point load must lie inside the "
+                                        f"strip (0 < arc_length < length = {L:.6g}) or at a free end")
+            for j, c in enumerate(clips):
+                if abs(s - c) <= CLIP_GAP * L:
+                    raise InvalidSceneError(f"point_loads[{i}] at arc length {s:.6g} is at clips[{j}] ({c:.6g}): the "
+                                            f"clip carries it; move the load at least {CLIP_GAP:g} L away from the clip")
+            for j, t in seen:
+                if s != t and abs(s - t) <= CLIP_GAP * L:
+                    raise InvalidSceneError(f"point_loads[{j}] and point_loads[{i}] are {abs(s - t):.3g} apart (arc "
+                                            f"lengths {t:.6g} and {s:.6g}): give loads at one point the same arc length "
+                                            f"(they add), or put them at least {CLIP_GAP:g} L apart")
+            seen.append((i, s))
+
+    def _at_end(self, pl) -> bool:
+        """Whether a point load acts at the free end (as its Scene found it; a scene built on a
+        traced length puts its loads at a free end there)."""
+        if self.end is not None:
+            return False
+        return True if pl.at_end is None else pl.at_end
+
+    def tip_loads(self) -> tuple:
+        """The point loads at the free end (``Scene(end=None)``)."""
+        return tuple(pl for pl in self.point_loads if self._at_end(pl))
+
+    def interior_point_loads(self) -> tuple:
+        """The point loads inside the strip grouped by arc length, in increasing arc length:
+        ((arc_length, force), ...) with the arc length a float and the forces of a group summed."""
+        inner = [pl for pl in self.point_loads if not self._at_end(pl)]
+        groups = {}
+        for pl in inner:
+            groups[pl.arc_length] = groups.get(pl.arc_length, 0.0) + jnp.asarray(pl.force, float)
+        return tuple((s, groups[s]) for s in sorted(groups))
+
     def _check_clips(self):
         for i, c in enumerate(self.clips):
             if not isinstance(c, Clip):
@@ -400,16 +467,25 @@ class Scene:
             return (self,)
         holds = [self.start] + [c.clamp for c in self.clips] + [self.end]
         cuts = [0.0] + [c.arc_length for c in self.clips] + [self.strip.length]
+        inner = [pl for pl in self.point_loads if not self._at_end(pl)]
+        if inner and not _concrete(*cuts):
+            raise InvalidSceneError("interior point loads with clips need concrete arc lengths (they decide which span "
+                                    "carries each load)")
         out = []
         for k in range(len(holds) - 1):
             length = cuts[k + 1] - cuts[k]
             last = k == len(holds) - 2
+            a, b = (float(np.asarray(c)) for c in (cuts[k], cuts[k + 1])) if inner else (0.0, 0.0)
+            mine = [PointLoad(pl.arc_length - a, pl.force, at_end=False) for pl in inner if a < pl.arc_length < b]
+            if last:  # (the free end's loads: at the span's end, the span's length where it is concrete)
+                end = float(np.asarray(length)) if _concrete(length) else None
+                mine += [PointLoad(pl.arc_length if end is None else end, pl.force, at_end=True)
+                         for pl in self.tip_loads()]
             try:
                 strip = dataclasses.replace(self.strip, length=length)
                 out.append(Scene(strip, holds[k], holds[k + 1], end_force=self.end_force if last else None,
                                  distributed_load=self.distributed_load, gravity=self.gravity,
-                                 point_loads=tuple(PointLoad(pl.arc_length - cuts[k], pl.force) for pl in self.point_loads)
-                                 if last else ()))
+                                 point_loads=tuple(mine)))
             except InvalidSceneError as e:
                 if not _concrete(length):
                     raise
@@ -470,14 +546,25 @@ class Model:
 
 @dataclasses.dataclass(frozen=True)
 class Discretisation:
-    """Clamped uniform B-splines with ``n_control`` control values per field, of degree
-    ``degree``, integrated with ``n_gauss`` Gauss points per knot span.  Defaults come from the
-    convergence study in docs/convergence.md."""
+    """Clamped B-splines with ``n_control`` control values per field, of degree ``degree``,
+    integrated with ``n_gauss`` Gauss points per knot span.  Defaults come from the convergence
+    study in docs/convergence.md.
+
+    ``grading`` (0 <= g < 1; default 0: uniform knots) grades the knots towards both ends: the knot
+    spans shrink to (1 - g) times the uniform span at the clamps and grow to (1 + g) times it in
+    the middle (a smooth map, so the B-spline convergence rate is kept).  It resolves boundary
+    layers at the clamps, for example the ruling angle's, whose width is of the order of the
+    strip's width (docs/convergence.md, graded knots).  Darboux, ribbon and planar formulations.
+    """
 
     n_control: int = 24
     degree: int = 5
     n_gauss: int = 6
     test_degree: int | None = None  # degree of the constraint test functions (None: degree)
+    grading: float = 0.0
+    # Arc lengths / L in (0, 1), increasing, where the knot has multiplicity ``degree`` (the fields
+    # continuous, their slopes free to jump): ``solve`` puts one at every interior point load.
+    kinks: tuple = ()
 
     def __post_init__(self):
         for name in ("n_control", "degree", "n_gauss") + (() if self.test_degree is None else ("test_degree",)):
@@ -492,3 +579,15 @@ class Discretisation:
             )
         if self.n_gauss < 2:
             raise InvalidSceneError(f"discretisation n_gauss must be >= 2, got {self.n_gauss}")
+        g = self.grading
+        if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not 0.0 <= float(g) < 1.0:
+            raise InvalidSceneError(f"discretisation grading must be a number in [0, 1) (0: uniform knots), got {g!r}")
+        object.__setattr__(self, "grading", float(g))
+        kinks = tuple(float(k) for k in self.kinks)
+        if any(not 0.0 < k < 1.0 for k in kinks) or any(b <= a for a, b in zip(kinks, kinks[1:])):
+            raise InvalidSceneError(f"discretisation kinks must be increasing arc lengths / L in (0, 1), got {list(kinks)}")
+        object.__setattr__(self, "kinks", kinks)
+        need = self.degree + (self.degree - 1) * len(kinks) + len(kinks) + 1
+        if kinks and self.n_control < need:
+            raise InvalidSceneError(f"discretisation n_control must be >= {need} for {len(kinks)} kink"
+                                    f"{'s' if len(kinks) > 1 else ''} of degree {self.degree}, got {self.n_control}")

@@ -126,30 +126,37 @@ class Cantilever:
     root_curvature: float
 
 
-def loaded_cantilever(load: float, tip: float = 0.0) -> Cantilever:
+def loaded_cantilever(load: float, tip: float = 0.0, at: float = 1.0) -> Cantilever:
     """The large-deflection cantilever under a uniform dead load q = ``load`` (in units B / L^3)
-    and a dead force P = ``tip`` (units B / L^2) at its free end, both downwards, by shooting on
-    the curvature at the clamp: theta'' = (q (1 - s) + P) cos theta (the bending moment of the
-    loads beyond s), theta(0) = 0, theta'(1) = 0 (no moment at the free end), integrated with
-    DOP853 at rtol 1e-13 together with x' = cos theta, z' = sin theta, the bending energy and
-    int z ds.  ``potential`` is then (1/2) int theta'^2 + q int z ds + P z(1).  Independent of
-    the solver."""
-    q, P = float(load), float(tip)
+    and a dead force P = ``tip`` (units B / L^2) at arc length ``at`` (units L; default the free
+    end), both downwards, by shooting on the curvature at the clamp: theta'' = (q (1 - s) + P
+    [s < at]) cos theta (the bending moment of the loads beyond s), theta(0) = 0, theta'(1) = 0
+    (no moment at the free end), integrated with DOP853 at rtol 1e-13 piecewise on [0, at] and
+    [at, 1] (the force makes theta'' jump at ``at``) together with x' = cos theta, z' = sin theta,
+    the bending energy and int z ds.  ``potential`` is then (1/2) int theta'^2 + q int z ds + P z(at);
+    ``tip`` the end position.  Independent of the solver."""
+    q, P, a = float(load), float(tip), float(at)
 
     def run(k0):
-        def rhs(s, y):
+        def rhs(s, y, force):
             th, k, x, z, e, zint = y
-            return [k, (q * (1.0 - s) + P) * np.cos(th), np.cos(th), np.sin(th), 0.5 * k * k, z]
-        return solve_ivp(rhs, (0.0, 1.0), [0.0, k0, 0.0, 0.0, 0.0, 0.0], method="DOP853", rtol=1e-13,
-                         atol=1e-15).y[:, -1]
+            return [k, (q * (1.0 - s) + force) * np.cos(th), np.cos(th), np.sin(th), 0.5 * k * k, z]
+        y = np.array([0.0, k0, 0.0, 0.0, 0.0, 0.0])
+        z_at = 0.0
+        for lo, hi, force in ((0.0, a, P), (a, 1.0, 0.0)):
+            if hi > lo:
+                y = solve_ivp(rhs, (lo, hi), y, args=(force,), method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
+            if hi == a:
+                z_at = y[3]
+        return y, z_at
 
-    # (The root curvature lies in [-(q/2 + P), 0]: the small-load value is -(q/2 + P) and the lever arm only
+    # (The root curvature lies in [-(q/2 + P a), 0]: the small-load value is -(q/2 + P a) and the lever arm only
     # shortens as the strip hangs down.)
-    top = 0.5 * q + P
-    k0 = 0.0 if top == 0 else brentq(lambda k: run(k)[1], -top - 1e-12, 0.0, xtol=1e-16, rtol=1e-15)
-    y = run(k0)
+    top = 0.5 * q + P * a
+    k0 = 0.0 if top == 0 else brentq(lambda k: run(k)[0][1], -top - 1e-12, 0.0, xtol=1e-16, rtol=1e-15)
+    y, z_at = run(k0)
     return Cantilever(load=q, tip=np.array([y[2], y[3]]), tip_angle=float(y[0]),
-                      potential=float(y[4] + q * y[5] + P * y[3]),
+                      potential=float(y[4] + q * y[5] + P * z_at),
                       root_curvature=float(k0))
 
 
