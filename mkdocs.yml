@@ -13,12 +13,13 @@ nav:
   - Tutorials:
       - A first solve and a sweep: tutorial.md
       - Gradients and inverse design: inverse_design.md
-      - Gravity, free ends and clips: loads.md
+      - Gravity, free ends, point forces and clips: loads.md
   - The model: model.md
   - Choosing a method and a discretisation: choosing.md
   - Results:
       - The paper's examples: results.md
       - Convergence study: convergence.md
+      - Graded knots: graded_knots.md
       - Speed benchmark: benchmark.md
       - Work–precision against IPOPT: work_precision.md
       - Width sweeps: width_sweep.md

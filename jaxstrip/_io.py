@@ -26,7 +26,7 @@ A scene file has three required tables and three optional ones::
     distributed = [0.0, 0.0, -0.3]   # Scene.distributed_load: force per unit length, world axes
     gravity = [0.0, 0.0, -9.81]      # Scene.gravity: with [strip] density = ..., the strip's weight
 
-    [[loads.point]]              # optional, repeatable: Scene.point_loads (at the free end only)
+    [[loads.point]]              # optional, repeatable: Scene.point_loads (inside the strip, or at a free end)
     arc_length = 1.0
     force = [0.0, 0.0, -0.01]
 

@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ._input import InvalidSceneError
 
 __all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load", "point_kinks"]
 
@@ -66,8 +69,14 @@ def loads_of(scene) -> Loads:
 def point_kinks(scene) -> tuple:
     """The arc lengths / L of the scene's interior point loads (the knots of multiplicity p
     that ``solve`` puts there)."""
+    inner = scene.interior_point_loads()
+    if not inner:
+        return ()
+    if isinstance(scene.strip.length, jax.core.Tracer):
+        raise InvalidSceneError("interior point loads need a concrete strip length (their arc lengths / L place "
+                                "knots); do not sweep, vmap or differentiate the length of a strip with point loads")
     L = float(np.asarray(scene.strip.length))
-    return tuple(s / L for s, _ in scene.interior_point_loads())
+    return tuple(s / L for s, _ in inner)
 
 
 def distributed_load(scene):

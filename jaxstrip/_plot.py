@@ -144,10 +144,12 @@ def _draw(ax, solution, X, face_values, color_by, norm, cmap, title, allow_uncon
                       label=f"load {np.linalg.norm(np.asarray(q, float)):.3g} per length" if i == 0 else None)
         points.append(tails)
     for i, pl in enumerate(solution.scene.point_loads):
-        # A point force at the free end: one arrow ending there, 0.2 L long.
+        # A point force: one arrow ending at its point of the centre line (the nearest sample),
+        # 0.2 L long.
         F = np.asarray(pl.force, float)
         if np.linalg.norm(F) > 0:
-            head = X[-1, X.shape[1] // 2]
+            j = int(round(min(max(pl.arc_length / L, 0.0), 1.0) * (X.shape[0] - 1)))
+            head = X[j, X.shape[1] // 2]
             tail = head - 0.2 * L * F / np.linalg.norm(F)
             ax.quiver(*tail, *(head - tail), color="tab:orange", linewidth=1.8, arrow_length_ratio=0.25, zorder=3,
                       label=f"point force {np.linalg.norm(F):.3g}" if i == 0 else None)

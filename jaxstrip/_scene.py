@@ -552,9 +552,11 @@ class Discretisation:
 
     ``grading`` (0 <= g < 1; default 0: uniform knots) grades the knots towards both ends: the knot
     spans shrink to (1 - g) times the uniform span at the clamps and grow to (1 + g) times it in
-    the middle (a smooth map, so the B-spline convergence rate is kept).  It resolves boundary
-    layers at the clamps, for example the ruling angle's, whose width is of the order of the
-    strip's width (docs/convergence.md, graded knots).  Darboux, ribbon and planar formulations.
+    the middle (a smooth map: refinements stay nested and the B-spline convergence rate is kept),
+    for a scene with a boundary layer at a clamp; on the examples uniform knots converge faster
+    (docs/graded_knots.md).  ``kinks``: arc lengths / L where the knot has multiplicity
+    ``degree``, so that the fields may have a corner there (``solve`` adds one at every interior
+    point load).  Graded knots and kinks: Darboux, ribbon and planar formulations.
     """
 
     n_control: int = 24
@@ -562,8 +564,6 @@ class Discretisation:
     n_gauss: int = 6
     test_degree: int | None = None  # degree of the constraint test functions (None: degree)
     grading: float = 0.0
-    # Arc lengths / L in (0, 1), increasing, where the knot has multiplicity ``degree`` (the fields
-    # continuous, their slopes free to jump): ``solve`` puts one at every interior point load.
     kinks: tuple = ()
 
     def __post_init__(self):

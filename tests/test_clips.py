@@ -207,16 +207,20 @@ def test_bad_clips_are_one_line_errors(planar, clips, fragment):
     assert "\n" not in str(e.value)
 
 
-def test_point_loads_with_clips_stay_at_the_free_end():
-    """With clips, a point load is still refused anywhere but at the free end (it is not moved to
-    the last span's end), and the one at the free end lands there on the last span."""
+def test_point_loads_with_clips_land_on_their_spans():
+    """With clips, a point load inside the strip goes to the span that contains it (at its arc
+    length within the span), the one at the free end to the last span's end, and one at a clip is
+    refused (the clip carries it)."""
     strip = js.Strip(length=1.0, width=0.03, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
     start = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
     clip = js.Clip(0.4, js.Clamp([0.35, 0, 0], [1, 0, 0], [0, 1, 0]))
-    with pytest.raises(js.InvalidSceneError, match="only the free end"):
-        js.Scene(strip, start, None, point_loads=[js.PointLoad(0.5, [0, 0, -1.0])], clips=[clip])
-    last = js.Scene(strip, start, None, point_loads=[js.PointLoad(1.0, [0, 0, -1.0])], clips=[clip]).spans()[-1]
-    assert float(last.point_loads[0].arc_length) == pytest.approx(0.6) == float(last.strip.length)
+    first, last = js.Scene(strip, start, None, point_loads=[js.PointLoad(0.25, [0, 0, -2.0]),
+                                                             js.PointLoad(1.0, [0, 0, -1.0])], clips=[clip]).spans()
+    assert [(pl.arc_length, pl.at_end) for pl in first.point_loads] == [(0.25, False)]
+    assert len(last.point_loads) == 1 and last.point_loads[0].at_end
+    assert last.point_loads[0].arc_length == pytest.approx(0.6) == float(last.strip.length)
+    with pytest.raises(js.InvalidSceneError, match="the clip carries it"):
+        js.Scene(strip, start, None, point_loads=[js.PointLoad(0.4, [0, 0, -1.0])], clips=[clip])
 
 
 def test_bad_clip_in_a_scene_file_writes_nothing(tmp_path, capsys):

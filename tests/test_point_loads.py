@@ -1,0 +1,147 @@
+"""Point forces inside the strip: a knot of multiplicity p at the load (the curvature's slope
+jumps there).  Checked against the linear cantilever's closed form, a shooting solution of the
+large-deflection cantilever with the force's jump integrated piecewise (``reference``), the
+balance of the clamps' reactions with the load, the envelope theorem (dPi/dF = -(gamma(a) - p0)),
+central differences of the energy in the force, a vmap against a loop, files and bad input."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxstrip as js
+from jaxstrip._scene import InvalidSceneError
+from jaxstrip.reference import loaded_cantilever
+
+STRIP = js.Strip(length=1.0, width=0.01, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.0)
+B = float(STRIP.bending_stiffness)
+START = js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0])
+MODELS = {"planar": None, "darboux": js.Model()}
+
+
+def cantilever(P, a, q=0.0):
+    """The cantilever along +x with a downward force P B / L^2 at arc length a L (and a uniform
+    load q B / L^3)."""
+    return js.Scene(STRIP, START, None, distributed_load=[0, 0, -q * B] if q else None,
+                    point_loads=[js.PointLoad(a, jnp.array([0.0, 0.0, -B]) * P)])
+
+
+@pytest.mark.parametrize("model", list(MODELS))
+def test_small_interior_force_gives_the_linear_cantilever(model):
+    """P = 1e-6 B / L^2 at a = 0.6 L: tip deflection P a^2 (3 L - a) / (6 B) and tip rotation
+    P a^2 / (2 B) (the strip beyond the load stays straight) to 1e-8 relative; the clamp carries
+    the force and the moment P a; the discretisation has its kink at the load."""
+    P, a = 1e-6, 0.6
+    sol = js.solve(cantilever(P, a), model=MODELS[model])
+    assert sol.converged and sol.stats["formulation"] == model
+    assert sol.meta.problem.disc.kinks == (0.6,)
+    _, x, _ = sol.sample(3)
+    np.testing.assert_allclose(-float(x[-1][2]), P * a**2 * (3 - a) / 6, rtol=1e-8)
+    t = np.asarray(sol.fields(3)["tangent"][-1])
+    np.testing.assert_allclose(-math.atan2(t[2], t[0]), P * a**2 / 2, rtol=1e-8)
+    np.testing.assert_allclose(np.asarray(sol.reactions.start.force), [0, 0, P * B], rtol=0, atol=1e-12 * P * B)
+    np.testing.assert_allclose(float(sol.reactions.start.moment[1]), -P * B * a, rtol=1e-6)
+
+
+@pytest.mark.parametrize("model", list(MODELS))
+def test_large_interior_force_against_shooting(model):
+    """q L^3 / B = 10 and P L^2 / B = 5 at a = 0.37 L: tip position and total potential against
+    the shooting solution (``reference.loaded_cantilever(q, P, at=a)``) to 1e-8, resolved at the
+    default discretisation (the kink at the load: the curvature is smooth on either side)."""
+    ref = loaded_cantilever(10.0, 5.0, at=0.37)
+    sol = js.solve(cantilever(5.0, 0.37, q=10.0), model=MODELS[model])
+    assert sol.converged
+    _, x, _ = sol.sample(3)
+    np.testing.assert_allclose(np.asarray(x[-1])[[0, 2]], ref.tip, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(float(sol.stats["potential"]) / B, ref.potential, rtol=1e-8)
+    assert float(sol.stats["energy_error_estimate"]) < 1e-8
+
+
+def _sideways(F):
+    """A clamped strip in 3D (the spatial example's clamps) pushed sideways at mid-length."""
+    from jaxstrip import examples
+
+    sc = examples.spatial()
+    return js.Scene(sc.strip, sc.start, sc.end, point_loads=[js.PointLoad(0.5 * float(sc.strip.length), F)])
+
+
+def test_interior_force_in_3d_balance_envelope_and_differences():
+    """The spatial example pushed sideways at mid-length (full model): the clamps' forces balance
+    the load; the potential's derivative in the force (jax.grad through the solve) is minus the
+    load point's displacement from the start clamp (envelope theorem), and the energy's
+    derivative equals central differences of converged solves (1e-6)."""
+    from jaxstrip import examples
+
+    sc0 = examples.spatial()
+    scale = float(sc0.strip.bending_stiffness) / float(sc0.strip.length) ** 2
+    F = jnp.array([0.0, 0.3, 0.1]) * scale
+    sol = js.solve(_sideways(F))
+    assert sol.converged and sol.stats["formulation"] == "darboux"
+    r = sol.reactions
+    total = np.asarray(r.start.force) + np.asarray(r.end.force) + np.asarray(F)
+    assert np.linalg.norm(total) < 1e-9 * np.linalg.norm(np.asarray(F))
+    # Envelope theorem: dPi/dF = -(gamma(a) - start.position).
+    g = jax.grad(lambda f: js.solve(_sideways(f), init=sol).stats["potential"])(F)
+    _, x, _ = sol.sample(101)  # (sample 50 is at s = L / 2)
+    np.testing.assert_allclose(np.asarray(g), -(np.asarray(x[50]) - np.asarray(sc0.start.position)), rtol=0,
+                               atol=1e-8 * float(sc0.strip.length))
+    # The energy's derivative along the force against central differences.
+    dE = jax.grad(lambda t: js.solve(_sideways(F * (1 + t)), init=sol).energy)(0.0)
+    h = 1e-4
+    fd = (float(js.solve(_sideways(F * (1 + h)), init=sol, tol=1e-13).energy)
+          - float(js.solve(_sideways(F * (1 - h)), init=sol, tol=1e-13).energy)) / (2 * h)
+    np.testing.assert_allclose(float(dE), fd, rtol=1e-6)
+
+
+def test_loads_at_one_arc_length_add_and_vmap_equals_a_loop():
+    """Two forces at one arc length are their sum; jax.vmap of the planar formulation over the
+    force magnitude equals a loop of solves (the arc length is static, the force an array)."""
+    one = js.solve(cantilever(3.0, 0.5))
+    two = js.solve(js.Scene(STRIP, START, None, point_loads=[js.PointLoad(0.5, [0, 0, -1.0 * B]),
+                                                               js.PointLoad(0.5, [0, 0, -2.0 * B])]))
+    np.testing.assert_allclose(float(two.energy), float(one.energy), rtol=1e-13)
+    Ps = jnp.array([1.0, 3.0])
+    planar = js.Model(formulation="planar")
+    batched = jax.vmap(lambda P: js.solve(cantilever(P, 0.5), model=planar).energy)(Ps)
+    loop = [float(js.solve(cantilever(float(P), 0.5), model=planar).energy) for P in Ps]
+    np.testing.assert_allclose(np.asarray(batched), loop, rtol=1e-10)
+
+
+@pytest.mark.parametrize("loads, clips, fragment", [
+    ([js.PointLoad(1.0, [0, 0, -1.0])], (), "clamped end"),
+    ([js.PointLoad(1.2, [0, 0, -1.0])], (), "inside the strip"),
+    ([js.PointLoad(-0.1, [0, 0, -1.0])], (), "inside the strip"),
+    ([js.PointLoad(0.4, [0, 0, -1.0]), js.PointLoad(0.4001, [0, 0, -1.0])], (), "same arc length"),
+    ([js.PointLoad(0.5, [0, 0, -1.0])], (js.Clip(0.5, js.Clamp([0.5, 0, 0], [1, 0, 0], [0, 1, 0])),), "clip carries it"),
+])
+def test_bad_interior_point_loads_are_one_line_errors(loads, clips, fragment):
+    end = js.Clamp([0.8, 0, 0], [1, 0, 0], [0, 1, 0])
+    with pytest.raises(InvalidSceneError, match=fragment) as info:
+        js.Scene(STRIP, START, end, point_loads=loads, clips=clips)
+    assert "\n" not in str(info.value)
+
+
+def test_point_moments_and_traced_arc_lengths_are_refused():
+    with pytest.raises(InvalidSceneError, match="point moments are not supported"):
+        js.PointLoad(0.5, [0, 0, 1.0], moment=[0, 1.0, 0])
+    with pytest.raises(InvalidSceneError, match="must be a concrete number"):
+        jax.jit(lambda a: js.PointLoad(a, [0, 0, 1.0]).force)(0.5)
+
+
+def test_interior_point_load_in_a_scene_file_and_the_command_line(tmp_path):
+    """An interior [[loads.point]] round-trips through TOML, and the command line solves it."""
+    from jaxstrip.cli import main as cli
+
+    sc = js.Scene(STRIP, START, js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, 1, 0]),
+                  point_loads=[js.PointLoad(0.3, [0, 0, -2.0 * B])])
+    path = tmp_path / "scene.toml"
+    js.save_scene(sc, path)
+    back, _ = js.load_scene(path)
+    assert [pl.arc_length for pl in back.point_loads] == [0.3]
+    out = tmp_path / "result.json"
+    assert cli(["solve", str(path), "--out", str(out)]) == 0
+    import json
+    doc = json.loads(out.read_text())
+    np.testing.assert_allclose(doc["energy"], float(js.solve(sc).energy), rtol=1e-10)
