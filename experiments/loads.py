@@ -134,7 +134,20 @@ def interior_rows():
     closed = P * a**2 * (3 - a) / 6
     text = (f"Small force P L²/B = {P:g} at a = {a:g} L against linear beam theory, tip deflection "
             f"P a² (3 L − a) / (6 B): relative error {abs(-x[2] / closed - 1):.1e}.")
-    return rows, text
+    # Point moments (planar scenes): a circular arc of curvature m / L up to a, straight beyond.
+    mrows = ["| M L/B at a / L | jumps | tip error / L | energy rel. error | start clamp moment / M |",
+             "|---|---|---|---|---|"]
+    for m, a in ((2.0, 0.6), (1.5, 0.37), (3.0, 1.0)):
+        sol = js.solve(js.Scene(STRIP, START, None, point_loads=[js.PointLoad(a, [0.0, 0.0, 0.0],
+                                                                               moment=[0.0, m * B, 0.0])]))
+        th = -m * a
+        tip = (np.array([math.sin(m * a) / m, 0.0, -2.0 * math.sin(0.5 * m * a) ** 2 / m])
+               + (1.0 - a) * np.array([math.cos(th), 0.0, math.sin(th)]))
+        x, _ = _tip(sol)
+        mrows.append(f"| {m:g} at {a:g} | {sol.meta.problem.disc.jumps} | {np.abs(x - tip).max():.1e} | "
+                     f"{abs(float(sol.energy) / B / (0.5 * m * m * a) - 1):.1e} | "
+                     f"{float(np.asarray(sol.reactions.start.moment)[1]) / (m * B):.12f} |")
+    return rows, text, mrows
 
 
 def ipopt_row():
@@ -273,7 +286,7 @@ def main(out_dir="docs"):
     t0 = time.time()
     cant, linear = cantilever_table()
     tips = tip_rows()
-    inner, inner_text = interior_rows()
+    inner, inner_text, moment_rows = interior_rows()
     ltb_rows, ltb = buckling()
     cable, qbar, clip_rows, clip_text = hanging_cable(out_dir)
     checks, clip_cant = clip_checks()
@@ -293,8 +306,8 @@ internal force jumps by the load and the curvature's slope with it, so `solve` p
 multiplicity p there (`Discretisation.kinks`: the fields are continuous at the load, their slopes
 free), and the discretisation converges at its full rate on either side.  The arc length is static
 (a new value places a new knot and compiles anew; solves are not differentiable in it); the force
-is an array like every other field.  Point moments are refused.  The equilibrium is then a
-stationary point of the total potential
+is an array like every other field.  Point moments act in planar scenes (below).  The equilibrium
+is then a stationary point of the total potential
 
     Π = E_bending − ∫₀ᴸ q · (γ(s) − start.position) ds − Σᵢ Fᵢ · (γ(aᵢ) − start.position),
 
@@ -414,6 +427,15 @@ values, with the kink at a):
 
 {inner_text}
 
+Point moments `PointLoad(a, force, moment=M)` act in planar scenes with M along the width
+direction (normal to the bending plane), where a dead moment is conservative: its work is
+−(M · e) θ(a) with θ the tangent's angle in the plane, and the planar reduction solves it (a dead
+moment in 3D has no potential: refused).  The curvature jumps at an interior moment, so the knot
+there has multiplicity p + 1 (`Discretisation.jumps`).  A moment m B/L about +y bends the
+cantilever into a circular arc of curvature m/L up to a and leaves it straight beyond, exactly:
+
+{chr(10).join(moment_rows)}
+
 {ipopt}
 
 ## Lateral–torsional buckling of a ribbon on its edge
@@ -436,9 +458,10 @@ found from the stability eigenvalue.
 
 ## What is not there yet
 
-Point moments are not implemented (the curvature itself would jump at the load, and a dead moment
-in 3D has no potential).  Clips hold all six degrees of freedom; a clip that holds only the
-position, or lets the strip slide through it, is not implemented.
+Point moments in 3D are not implemented: a dead moment there has no potential (its work depends on
+the path of the rotation), and a follower or quasi-follower moment would be a modelling choice.
+Clips hold all six degrees of freedom; a clip that holds only the position, or lets the strip
+slide through it, is not implemented.
 """
     _atomic_write_text(os.path.join(out_dir, "loads.md"), page)
     print(page)

@@ -34,9 +34,9 @@ def element_breaks(n_elem: int, grading: float = 0.0) -> np.ndarray:
     return u
 
 
-def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = ()) -> np.ndarray:
+def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> np.ndarray:
     """Open knot vector with ``n`` basis functions of degree ``p`` on [0, 1] (``knot_layout``)."""
-    return knot_layout(n, p, grading, kinks)[0]
+    return knot_layout(n, p, grading, kinks, jumps)[0]
 
 
 def _piece_spans(n_elem: int, lengths: tuple) -> np.ndarray:
@@ -55,36 +55,46 @@ def _piece_spans(n_elem: int, lengths: tuple) -> np.ndarray:
     return m
 
 
+def interior_spans(n: int, p: int, kinks: tuple = (), jumps: tuple = ()) -> int:
+    """The number of knot spans of ``n`` B-splines of degree p whose knot vector has multiplicity p
+    at ``kinks`` and p + 1 at ``jumps``."""
+    return n - p - (p - 1) * len(kinks) - p * len(jumps)
+
+
 @functools.lru_cache(maxsize=256)
-def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = ()):
+def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()):
     """(knots, bounds, first) of ``n`` clamped B-splines of degree ``p``: the knot vector, the knot
     spans' boundaries (n_elem + 1,) and the first non-zero basis function of each span (n_elem,).
 
-    Without kinks the spans are ``element_breaks(n - p, grading)`` with simple interior knots.
-    At each kink (an arc length in (0, 1) where the fields may have a corner: an interior point
-    load, whose force makes the curvature's slope jump) the knot has multiplicity p, so the
-    splines are only continuous there; the n - p - (p - 1) K spans are shared between the K + 1
-    pieces between kinks in proportion to their lengths (at least one each), uniform (or graded)
-    within each piece."""
-    if not kinks:
+    Without kinks and jumps the spans are ``element_breaks(n - p, grading)`` with simple interior
+    knots.  At a kink (an arc length in (0, 1) where the fields may have a corner: an interior
+    point force, whose force makes the curvature's slope jump) the knot has multiplicity p, so the
+    splines are only continuous there; at a jump (a point moment: the curvature itself jumps)
+    multiplicity p + 1, so they may jump.  The remaining spans (``interior_spans``) are shared
+    between the pieces between breaks in proportion to their lengths (at least one each),
+    uniform (or graded) within each piece."""
+    if not kinks and not jumps:
         bounds = element_breaks(n - p, grading)
         return np.concatenate([np.zeros(p), bounds, np.ones(p)]), bounds, np.arange(n - p)
-    K = len(kinks)
-    n_elem = n - p - (p - 1) * K
-    if n_elem < K + 1:
-        raise ValueError(f"{n} control values of degree {p} leave {n_elem} knot spans for {K + 1} pieces between "
-                         f"kinks; give n_control >= {p + (p - 1) * K + K + 1}")
-    cuts = np.concatenate([[0.0], np.asarray(kinks, float), [1.0]])
+    mult = {float(k): p for k in kinks}
+    mult.update({float(j): p + 1 for j in jumps})
+    breaks = sorted(mult)
+    n_elem = interior_spans(n, p, kinks, jumps)
+    if n_elem < len(breaks) + 1:
+        raise ValueError(f"{n} control values of degree {p} leave {n_elem} knot spans for {len(breaks) + 1} pieces "
+                         "between the breaks; give more control values")
+    cuts = np.concatenate([[0.0], np.asarray(breaks, float), [1.0]])
     lengths = np.diff(cuts)
     m = _piece_spans(n_elem, tuple(lengths))
-    pieces = [cuts[k] + lengths[k] * element_breaks(int(m[k]), grading) for k in range(K + 1)]
+    pieces = [cuts[k] + lengths[k] * element_breaks(int(m[k]), grading) for k in range(len(lengths))]
     bounds = np.concatenate([pieces[0]] + [piece[1:] for piece in pieces[1:]])
     bounds[0], bounds[-1] = 0.0, 1.0
     inner = []
     for k, piece in enumerate(pieces):
         inner += list(piece[1:-1])
-        if k < K:
-            inner += [cuts[k + 1]] * p
+        if k < len(breaks):
+            inner += [cuts[k + 1]] * mult[breaks[k]]
+            bounds[sum(m[:k + 1])] = cuts[k + 1]  # (the break exactly, not its rounded piece end)
     knots = np.concatenate([np.zeros(p + 1), inner, np.ones(p + 1)])
     assert len(knots) == n + p + 1
     first = np.searchsorted(knots, bounds[:-1], side="right") - 1 - p
@@ -106,6 +116,7 @@ class Basis:
       integral   (n,)          integral of each basis function over [0, 1]
       grading    float         the knots' grading (``element_breaks``; 0: uniform)
       kinks      tuple         arc lengths of the knots of multiplicity p (``knot_layout``)
+      jumps      tuple         arc lengths of the knots of multiplicity p + 1
       bounds     (n_elem + 1,) the knot spans' boundaries
       first      (n_elem,)     the first non-zero basis function of each span (e without kinks)
     """
@@ -122,17 +133,18 @@ class Basis:
     integral: np.ndarray
     grading: float = 0.0
     kinks: tuple = ()
+    jumps: tuple = ()
     bounds: np.ndarray | None = None
     first: np.ndarray | None = None
 
     @property
     def n_elem(self) -> int:
-        return self.n - self.degree - (self.degree - 1) * len(self.kinks)
+        return interior_spans(self.n, self.degree, self.kinks, self.jumps)
 
     @property
     def uniform(self) -> bool:
         """Uniform spans with simple knots (the tables' exact uniform formulas apply)."""
-        return self.grading == 0.0 and not self.kinks
+        return self.grading == 0.0 and not self.kinks and not self.jumps
 
     def greville(self) -> np.ndarray:
         """Greville abscissae (knot averages): where control values sit along [0, 1]."""
@@ -147,9 +159,9 @@ def _design(knots: np.ndarray, p: int, u: np.ndarray, nu: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: tuple = ()) -> Basis:
+def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> Basis:
     """Build the basis tables for ``n`` control values of degree ``degree`` on knots of the given
-    ``grading`` and ``kinks`` (``knot_layout``).
+    ``grading``, ``kinks`` and ``jumps`` (``knot_layout``).
 
     ``n_gauss`` Gauss–Legendre points per knot span integrate polynomials of degree
     2 n_gauss - 1 exactly; the energy density is rational in the control values, so the rule is
@@ -161,10 +173,10 @@ def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: t
         raise ValueError(
             f"need at least degree + 4 = {degree + 4} control points per field, got {n}"
         )
-    knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks))
+    knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks), tuple(jumps))
     n_elem = len(bounds) - 1
     xg, wg = np.polynomial.legendre.leggauss(n_gauss)
-    if grading == 0.0 and not kinks:  # (uniform: the spans' left ends and lengths exactly as i / n_elem and 1 / n_elem)
+    if grading == 0.0 and not kinks and not jumps:  # (uniform: the spans' left ends and lengths exactly as i / n_elem and 1 / n_elem)
         h = np.full(n_elem, 1.0 / n_elem)
         left = np.arange(n_elem) * h
     else:
@@ -180,17 +192,17 @@ def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: t
     assert np.allclose(np.abs(values).sum(axis=2), np.abs(local).sum(axis=2))
     integral = values[0].T @ weight
     return Basis(n, degree, n_gauss, knots, u, weight, values, local, element, integral, float(grading),
-                 tuple(kinks), bounds, first)
+                 tuple(kinks), tuple(jumps), bounds, first)
 
 
 @functools.lru_cache(maxsize=64)
-def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = ()) -> np.ndarray:
+def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> np.ndarray:
     """Power-basis coefficients C[e, a, k] of the p + 1 non-zero basis functions on span e:
     N_{first_e+a}(u) = sum_k C[e, a, k] x^k with x = (u - u_e) / h_e in [0, 1]."""
     p = degree
-    knots, bounds, first = knot_layout(n, p, grading, kinks)
+    knots, bounds, first = knot_layout(n, p, grading, kinks, jumps)
     n_elem = len(bounds) - 1
-    uniform = grading == 0.0 and not kinks
+    uniform = grading == 0.0 and not kinks and not jumps
     x = np.linspace(0.0, 1.0, p + 1)
     vander = np.vander(x, p + 1, increasing=True)
     C = np.zeros((n_elem, p + 1, p + 1))
@@ -212,7 +224,7 @@ def evaluate_basis(basis: Basis, u, nu: int = 0):
     """
     n, p = basis.n, basis.degree
     n_elem = basis.n_elem
-    C = jnp.asarray(_span_polynomials(n, p, basis.grading, basis.kinks))
+    C = jnp.asarray(_span_polynomials(n, p, basis.grading, basis.kinks, basis.jumps))
     u = jnp.asarray(u)
     flat = jnp.ravel(u)
     if basis.uniform:

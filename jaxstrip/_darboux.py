@@ -419,7 +419,9 @@ class DarbouxProblem:
                                     q=old.q if old.q is not None else data.q,
                                     tip=old.tip if old.tip is not None else data.tip,
                                     points=(old.points if old.points is not None and old.points.shape == data.points.shape
-                                            else data.points))
+                                            else data.points),
+                                    moments=(old.moments if old.moments is not None
+                                             and old.moments.shape == data.moments.shape else data.moments))
         return control, data0
 
     # ------------------------------------------------------------------ functional
@@ -833,7 +835,7 @@ class DarbouxProblem:
 def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False,
                          loads: Loads = NO_LOADS) -> DarbouxProblem:
     n, p = disc.n_control, disc.degree
-    basis = make_basis(n, p, disc.n_gauss, disc.grading, disc.kinks)
+    basis = make_basis(n, p, disc.n_gauss, disc.grading, disc.kinks, disc.jumps)
     interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
     n_free = n + len(interior_d0)
     # The regularity check grid (16 points per span), where the diagnostics sample the pose too.
@@ -863,7 +865,7 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
         load_basis = _design(basis.knots, p, nodes.ravel(), 0).reshape(len(load_s), len(MAGNUS_NODES), n)
     point_nodes = None
     if loads.points:
-        if not set(loads.points) <= set(disc.kinks):
+        if not set(loads.points) <= set(disc.kinks) | set(disc.jumps):
             raise ValueError(f"interior point loads at {loads.points} need their arc lengths among the discretisation's "
                              f"kinks, got {disc.kinks}")
         point_nodes = np.array([int(np.argmin(np.abs(kinematics.step_start - k))) for k in loads.points])

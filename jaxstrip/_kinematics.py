@@ -147,10 +147,11 @@ class Kinematics:
 
     @property
     def graded(self) -> bool:
+        """Whether the steps are of unequal length (graded knots or kinks)."""
         return not self.basis.uniform
 
     def _h(self):
-        """The steps' lengths, broadcastable against (N, 6) twists: 1 / N, or (N, 1) when graded."""
+        """The steps' lengths, broadcastable against (N, 6) twists: 1 / N, or (N, 1) when unequal."""
         return jnp.asarray(self.step_h)[:, None] if self.graded else 1.0 / self.n_steps
 
     @property

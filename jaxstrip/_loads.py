@@ -26,7 +26,7 @@ import numpy as np
 
 from ._input import InvalidSceneError
 
-__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load", "point_kinks"]
+__all__ = ["Loads", "NO_LOADS", "loads_of", "load_points", "LOAD_GAUSS", "distributed_load", "point_kinks", "moment_points"]
 
 # Gauss-Legendre points per integration step of the distributed load's work (Darboux
 # formulation): gamma is smooth within a step (a spline's Magnus integral), so 4 points
@@ -51,10 +51,11 @@ class Loads:
     distributed: bool = False
     tip: bool = False
     points: tuple = ()
+    moments: tuple = ()
 
     @property
     def any(self) -> bool:
-        return self.free_end or self.distributed or self.tip or bool(self.points)
+        return self.free_end or self.distributed or self.tip or bool(self.points) or bool(self.moments)
 
 
 NO_LOADS = Loads()
@@ -63,7 +64,19 @@ NO_LOADS = Loads()
 def loads_of(scene) -> Loads:
     """The static load layout of a scene."""
     return Loads(free_end=scene.end is None, distributed=scene.distributed_load is not None or scene.gravity is not None,
-                 tip=bool(scene.tip_loads()), points=point_kinks(scene))
+                 tip=bool(scene.tip_loads()), points=point_kinks(scene), moments=moment_points(scene))
+
+
+def moment_points(scene) -> tuple:
+    """The arc lengths / L of the scene's point moments (a free end's at 1)."""
+    moments = scene.point_moments()
+    if not moments:
+        return ()
+    if isinstance(scene.strip.length, jax.core.Tracer):
+        raise InvalidSceneError("point moments need a concrete strip length; do not sweep, vmap or differentiate the "
+                                "length of a strip with point loads")
+    L = float(np.asarray(scene.strip.length))
+    return tuple(min(s / L, 1.0) for s, _ in moments)
 
 
 def point_kinks(scene) -> tuple:

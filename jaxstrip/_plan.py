@@ -240,10 +240,14 @@ def _options(method, constraints, stationary, structured, pose_predictor, merit_
                          estimate=estimate)
 
 
-def with_kinks(disc: Discretisation, kinks) -> Discretisation:
-    """The discretisation with knots of multiplicity p at ``kinks`` as well (its own kept)."""
-    merged = tuple(sorted(set(disc.kinks) | set(kinks)))
-    return disc if merged == disc.kinks else dataclasses.replace(disc, kinks=merged)
+def with_kinks(disc: Discretisation, kinks, jumps=()) -> Discretisation:
+    """The discretisation with knots of multiplicity p at ``kinks`` and p + 1 at ``jumps`` as well
+    (its own kept; a jump is a kink too)."""
+    new_jumps = tuple(sorted(set(disc.jumps) | set(jumps)))
+    new_kinks = tuple(sorted((set(disc.kinks) | set(kinks)) - set(new_jumps)))
+    if (new_kinks, new_jumps) == (disc.kinks, disc.jumps):
+        return disc
+    return dataclasses.replace(disc, kinks=new_kinks, jumps=new_jumps)
 
 
 def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None = None,
@@ -260,12 +264,18 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
     disc = discretisation or (init.meta.problem.disc if init is not None else Discretisation())
     loaded = scene.end_force is not None  # load control: static, like the model
     loads = loads_of(scene)
-    if loads.points:  # (a knot of multiplicity p at every interior point load)
-        disc = with_kinks(disc, loads.points)
+    if loads.points:  # (a knot of multiplicity p at every interior point force, p + 1 at a moment)
+        jumps = tuple(a for a in loads.moments if a in loads.points)
+        disc = with_kinks(disc, tuple(a for a in loads.points if a not in jumps), jumps)
     if loaded and method == "ipopt":
         raise InvalidSceneError("end_force (load control) is solved with method='newton' or 'lbfgs'; "
                                 "method='ipopt' supports clamped ends only")
     model, why = choose_model(scene, method, constraints, stationary, init, model, planar)
+    if loads.moments and (model.formulation != "planar" or not (traced or planar)):
+        raise InvalidSceneError("point moments are solved in the planar reduction: they need a planar scene with each "
+                                "moment along the start clamp's width direction (a dead moment in 3D has no potential)"
+                                + ("" if model.formulation == "planar" else "; leave model= unset or give "
+                                   "Model(formulation='planar')"))
     if model.formulation == "planar" and not traced and not planar:
         raise InvalidSceneError(
             "the planar reduction needs a planar scene (both clamps in the start clamp's bending plane, "

@@ -88,6 +88,11 @@ def is_planar(scene) -> bool:
         if force is not None and np.linalg.norm(np.asarray(force, float)) > 0:
             force = np.asarray(force, float)
             off = max(off, abs(float(np.dot(force, e0))) / float(np.linalg.norm(force)))
+    # Point moments along the width direction (the plane's normal) only.
+    for pl in scene.point_loads:
+        if pl.moment is not None and np.linalg.norm(np.asarray(pl.moment, float)) > 0:
+            m = np.asarray(pl.moment, float)
+            off = max(off, float(np.linalg.norm(m - np.dot(m, e0) * e0)) / float(np.linalg.norm(m)))
     return bool(off <= PLANAR_TOL and float(scene.strip.reference_curvature) == 0.0 and np.all(np.isfinite(t0)))
 
 
@@ -119,6 +124,9 @@ class PlanarProblem:
     # The interior point loads' positions gamma(s_k) = p0 + int_0^{s_k} t ds: the quadrature
     # weights of the points below each load's arc length (K, Q) (a kink: a knot span boundary).
     point_weight: np.ndarray | None = None
+    # The point moments' tangent angles theta(a_k) = int_0^{a_k} kappa ds: (Km, n) (a_k a jump of the
+    # knots, or the free end).
+    moment_integral: np.ndarray | None = None
 
     formulation = "planar"
     solve_start = True  # the start arc is an exact equilibrium
@@ -130,7 +138,7 @@ class PlanarProblem:
 
     @property
     def evaluates_from_constraints(self):
-        return not (self.loads.distributed or self.loads.tip or self.loads.points)  # (the merit needs the loads' work)
+        return not (self.loads.distributed or self.loads.tip or self.loads.points or self.loads.moments)  # (the loads' work)
     intrinsic = True
     # (Isometric exactly: the sampled surface is the Darboux one with d0 = 0.)
     isometry_tolerance = ISOMETRY_TOLERANCE
@@ -296,6 +304,11 @@ class PlanarProblem:
             W = jnp.asarray(self.point_weight)
             X, Z = W @ jnp.cos(theta), W @ jnp.sin(theta)  # (K,): gamma(s_k) - p0 in (t0, eta0)
             out = out - jnp.sum(data.points * (data.p0 + X[:, None] * data.t0 + Z[:, None] * eta0))
+        if self.loads.moments:
+            # theta turns t0 towards eta0 = t0 x e0, a rotation about -e0: a moment M does the work
+            # -(M . e0) theta(a).
+            theta_at = jnp.asarray(self.moment_integral) @ z  # (Km,)
+            out = out + jnp.sum((data.moments @ data.e0) * theta_at)
         return out
 
     def kkt_terms(self, z, lam, data, hessian=True):
@@ -535,6 +548,7 @@ def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False
                          n_constraints=0 if loads.free_end else (2 if loaded else 3), groups=np.arange(disc.n_control),
                          loaded=bool(loaded), loads=loads, load_weight=w * (1.0 - s),
                          point_weight=(np.stack([w * (s < k) for k in loads.points]) if loads.points else None),
+                         moment_integral=(_integrated_basis(basis, np.array(loads.moments)) if loads.moments else None),
                          quad_integral=_integrated_basis(basis, s), quad_weight=w,
                          end_integral=_integrated_basis(basis, np.array([1.0]))[0],
                          mass=B0.T @ (wq[:, None] * B0), check_integral=_integrated_basis(basis, s_check),

@@ -41,7 +41,7 @@ GAUGE_WEIGHT = 1e2
 
 
 @functools.partial(jax.tree_util.register_dataclass, data_fields=[
-    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q", "tip", "points"], meta_fields=[])
+    "wbar", "kg0", "p0", "t0", "e0", "p1", "t1", "e1", "f1", "a1", "stretching", "nu", "q", "tip", "points", "moments"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class SceneData:
     """A scene in dimensionless form: lengths / L, start clamp at the origin, forces in B / L^2.
@@ -74,6 +74,9 @@ class SceneData:
     # The dead point forces inside the strip, F L^2 / B (K, 3), one per arc length in increasing
     # order (``Scene.interior_point_loads``; (0, 3) without).
     points: jax.Array = None
+    # The dead point moments, M L / B (Km, 3), one per arc length in increasing order
+    # (``Scene.point_moments``; (0, 3) without).
+    moments: jax.Array = None
 
 
 def equal_by_settings(cls):
@@ -100,6 +103,8 @@ def scene_data(scene: Scene) -> SceneData:
     tip = sum((jnp.asarray(pl.force, float) for pl in scene.tip_loads()), jnp.zeros(3)) * L**2 / scene.strip.bending_stiffness
     inner = scene.interior_point_loads()
     points = (jnp.stack([f for _, f in inner]) if inner else jnp.zeros((0, 3))) * L**2 / scene.strip.bending_stiffness
+    mom = scene.point_moments()
+    moments = (jnp.stack([m for _, m in mom]) if mom else jnp.zeros((0, 3))) * L / scene.strip.bending_stiffness
     q = jnp.zeros(3) if load is None else jnp.asarray(load, float) * L**3 / scene.strip.bending_stiffness
     if scene.end_force is None:
         f1 = a1 = jnp.zeros(3)
@@ -111,7 +116,7 @@ def scene_data(scene: Scene) -> SceneData:
         wbar=0.5 * jnp.asarray(scene.strip.width, float) / L,
         kg0=jnp.asarray(scene.strip.reference_curvature, float) * L,
         p0=jnp.zeros(3), t0=t0, e0=e0, p1=p1, t1=t1, e1=e1, f1=f1, a1=a1,
-        stretching=ribbon.lam, nu=ribbon.nu, q=q, tip=tip, points=points,
+        stretching=ribbon.lam, nu=ribbon.nu, q=q, tip=tip, points=points, moments=moments,
     )
 
 

@@ -40,4 +40,9 @@ def reactions(problem, z, data, lam, mu):
     f0, f1, m0, m1 = jax.grad(f, argnums=(0, 1, 2, 3))(zero, zero, zero, zero)
     if problem.loaded:
         f1 = f1 + data.f1
+    if problem.loads.moments:
+        # A point moment's work is -M . psi with psi the rotation of the cross-section it acts on,
+        # which turns rigidly with the start frame at fixed (intrinsic) unknowns: dPi/dw0 gets -M.
+        # (The planar functional keeps only its part (M . e0) theta(a) that depends on the unknowns.)
+        m0 = m0 - jnp.sum(data.moments, axis=0)
     return (f0, m0), (f1, m1)

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._basis import _design, clamped_uniform_knots
+from ._basis import _design, clamped_uniform_knots, interior_spans, knot_layout
 from ._linalg import as_dense, kkt_dense_solve
 from ._reactions import reactions
 from ._scene import Discretisation
@@ -59,18 +59,25 @@ ENERGY_FLOOR = 1e-9
 def refined(disc: Discretisation) -> Discretisation:
     """The discretisation with every knot span halved: 2 (n - p) + p control values per field (on
     graded knots, the same grading: the coarse knots are among the fine ones)."""
-    p, K = disc.degree, len(disc.kinks)
-    n_elem = disc.n_control - p - (p - 1) * K
-    return dataclasses.replace(disc, n_control=2 * n_elem + p + (p - 1) * K)
+    p = disc.degree
+    n_elem = interior_spans(disc.n_control, p, disc.kinks, disc.jumps)
+    return dataclasses.replace(disc, n_control=disc.n_control + n_elem)
 
 
 @functools.lru_cache(maxsize=None)
 def _transfer(n_from: int, n_to: int, p: int, grading_from: float = 0.0, grading_to: float = 0.0,
-              kinks_from: tuple = (), kinks_to: tuple = ()) -> np.ndarray:
-    knots = clamped_uniform_knots(n_to, p, grading_to, kinks_to)
-    g = np.array([knots[i + 1: i + p + 1].mean() for i in range(n_to)])  # the target's Greville abscissae
-    return np.linalg.solve(_design(knots, p, g, 0),
-                           _design(clamped_uniform_knots(n_from, p, grading_from, kinks_from), p, g, 0))
+              kinks_from: tuple = (), kinks_to: tuple = (), jumps_from: tuple = (), jumps_to: tuple = ()) -> np.ndarray:
+    knots = clamped_uniform_knots(n_to, p, grading_to, kinks_to, jumps_to)
+    source = clamped_uniform_knots(n_from, p, grading_from, kinks_from, jumps_from)
+    if not jumps_to:
+        g = np.array([knots[i + 1: i + p + 1].mean() for i in range(n_to)])  # the target's Greville abscissae
+        return np.linalg.solve(_design(knots, p, g, 0), _design(source, p, g, 0))
+    # (At a jump a Greville abscissa sits on the discontinuity: least squares on p + 1 Gauss points
+    # of every target span instead, exact where the source's knots are among the target's.)
+    bounds = knot_layout(n_to, p, grading_to, kinks_to, jumps_to)[1]
+    x, _ = np.polynomial.legendre.leggauss(p + 1)
+    u = (bounds[:-1, None] + np.diff(bounds)[:, None] * 0.5 * (x[None, :] + 1.0)).ravel()
+    return np.linalg.lstsq(_design(knots, p, u, 0), _design(source, p, u, 0), rcond=None)[0]
 
 
 def transfer(source: Discretisation, target: Discretisation) -> np.ndarray:
@@ -79,7 +86,7 @@ def transfer(source: Discretisation, target: Discretisation) -> np.ndarray:
     are among the target's (``prolongation``), the spline interpolant otherwise (a warm start
     from a Solution of another discretisation)."""
     return _transfer(source.n_control, target.n_control, target.degree, source.grading, target.grading,
-                     source.kinks, target.kinks)
+                     source.kinks, target.kinks, source.jumps, target.jumps)
 
 
 def prolongation(disc: Discretisation) -> np.ndarray:

@@ -228,8 +228,14 @@ class PointLoad:
     corner there, and adds the load's work F . (gamma(a) - start.position) to the total potential.
     Loads at one arc length add.  At a clamped end the clamp carries the load (refused), and so
     does a clip.  The arc length is static (it places a knot: a new value compiles anew, and
-    solves are not differentiable in it); the force is an array leaf.  ``moment`` must be None
-    (point moments are not supported)."""
+    solves are not differentiable in it); the force is an array leaf.
+
+    ``moment`` (optional, a 3-vector, moment units: N m for SI input) adds a dead point moment at
+    the same arc length: supported in planar scenes with the moment along the start clamp's width
+    direction (normal to the bending plane), where it is conservative (its work is M . e theta(a)
+    with theta the tangent's angle in the plane) and the planar reduction solves it; the curvature
+    jumps at the moment, so the knot there has multiplicity ``degree + 1``
+    (``Discretisation.jumps``).  A dead moment in 3D has no potential and is refused."""
 
     arc_length: float
     force: np.ndarray
@@ -251,7 +257,9 @@ class PointLoad:
         object.__setattr__(self, "arc_length", float(a))
         object.__setattr__(self, "force", _as_float(self.force, "point load force", (3,)))
         if self.moment is not None:
-            raise InvalidSceneError("point moments are not supported; give PointLoad(arc_length, force) without moment")
+            object.__setattr__(self, "moment", _as_float(self.moment, "point load moment", (3,)))
+            if _concrete(self.moment) and not np.all(np.isfinite(np.asarray(self.moment))):
+                raise InvalidSceneError(f"point load moment must be finite, got {np.asarray(self.moment).tolist()}")
         if _concrete(self.force):
             if not np.isfinite(float(self.arc_length)) or not np.all(np.isfinite(np.asarray(self.force))):
                 raise InvalidSceneError(f"point load arc_length and force must be finite, got "
@@ -437,6 +445,15 @@ class Scene:
             groups[pl.arc_length] = groups.get(pl.arc_length, 0.0) + jnp.asarray(pl.force, float)
         return tuple((s, groups[s]) for s in sorted(groups))
 
+    def point_moments(self) -> tuple:
+        """The point moments grouped by arc length, in increasing arc length: ((arc_length, moment),
+        ...), a free end's at the strip's length."""
+        groups = {}
+        for pl in self.point_loads:
+            if pl.moment is not None:
+                groups[pl.arc_length] = groups.get(pl.arc_length, 0.0) + jnp.asarray(pl.moment, float)
+        return tuple((s, groups[s]) for s in sorted(groups))
+
     def _check_clips(self):
         for i, c in enumerate(self.clips):
             if not isinstance(c, Clip):
@@ -476,10 +493,10 @@ class Scene:
             length = cuts[k + 1] - cuts[k]
             last = k == len(holds) - 2
             a, b = (float(np.asarray(c)) for c in (cuts[k], cuts[k + 1])) if inner else (0.0, 0.0)
-            mine = [PointLoad(pl.arc_length - a, pl.force, at_end=False) for pl in inner if a < pl.arc_length < b]
+            mine = [PointLoad(pl.arc_length - a, pl.force, pl.moment, at_end=False) for pl in inner if a < pl.arc_length < b]
             if last:  # (the free end's loads: at the span's end, the span's length where it is concrete)
                 end = float(np.asarray(length)) if _concrete(length) else None
-                mine += [PointLoad(pl.arc_length if end is None else end, pl.force, at_end=True)
+                mine += [PointLoad(pl.arc_length if end is None else end, pl.force, pl.moment, at_end=True)
                          for pl in self.tip_loads()]
             try:
                 strip = dataclasses.replace(self.strip, length=length)
@@ -556,7 +573,8 @@ class Discretisation:
     for a scene with a boundary layer at a clamp; on the examples uniform knots converge faster
     (docs/graded_knots.md).  ``kinks``: arc lengths / L where the knot has multiplicity
     ``degree``, so that the fields may have a corner there (``solve`` adds one at every interior
-    point load).  Graded knots and kinks: Darboux, ribbon and planar formulations.
+    point force); ``jumps``: multiplicity ``degree + 1``, so that they may jump (at every interior
+    point moment).  Graded knots and kinks: Darboux, ribbon and planar formulations.
     """
 
     n_control: int = 24
@@ -565,6 +583,7 @@ class Discretisation:
     test_degree: int | None = None  # degree of the constraint test functions (None: degree)
     grading: float = 0.0
     kinks: tuple = ()
+    jumps: tuple = ()
 
     def __post_init__(self):
         for name in ("n_control", "degree", "n_gauss") + (() if self.test_degree is None else ("test_degree",)):
@@ -583,11 +602,16 @@ class Discretisation:
         if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not 0.0 <= float(g) < 1.0:
             raise InvalidSceneError(f"discretisation grading must be a number in [0, 1) (0: uniform knots), got {g!r}")
         object.__setattr__(self, "grading", float(g))
-        kinks = tuple(float(k) for k in self.kinks)
-        if any(not 0.0 < k < 1.0 for k in kinks) or any(b <= a for a, b in zip(kinks, kinks[1:])):
-            raise InvalidSceneError(f"discretisation kinks must be increasing arc lengths / L in (0, 1), got {list(kinks)}")
-        object.__setattr__(self, "kinks", kinks)
-        need = self.degree + (self.degree - 1) * len(kinks) + len(kinks) + 1
-        if kinks and self.n_control < need:
-            raise InvalidSceneError(f"discretisation n_control must be >= {need} for {len(kinks)} kink"
-                                    f"{'s' if len(kinks) > 1 else ''} of degree {self.degree}, got {self.n_control}")
+        for name in ("kinks", "jumps"):
+            v = tuple(float(k) for k in getattr(self, name))
+            if any(not 0.0 < k < 1.0 for k in v) or any(b <= a for a, b in zip(v, v[1:])):
+                raise InvalidSceneError(f"discretisation {name} must be increasing arc lengths / L in (0, 1), got {list(v)}")
+            object.__setattr__(self, name, v)
+        if set(self.kinks) & set(self.jumps):
+            raise InvalidSceneError("discretisation kinks and jumps must be at different arc lengths (a jump is a kink too)")
+        K, J = len(self.kinks), len(self.jumps)
+        need = self.degree + (self.degree - 1) * K + self.degree * J + K + J + 1
+        if (K or J) and self.n_control < need:
+            raise InvalidSceneError(f"discretisation n_control must be >= {need} for {K + J} break"
+                                    f"{'s' if K + J > 1 else ''} in the knots (interior point loads) at degree "
+                                    f"{self.degree}, got {self.n_control}")

@@ -238,7 +238,8 @@ def _default_start(problem):
         # The unstressed start carries no end force and no distributed load: the continuation
         # ramps them from zero.
         data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1, f1=jnp.zeros_like(data.f1), q=jnp.zeros_like(data.q),
-                                    tip=jnp.zeros_like(data.tip), points=jnp.zeros_like(data.points))
+                                    tip=jnp.zeros_like(data.tip), points=jnp.zeros_like(data.points),
+                                    moments=jnp.zeros_like(data.moments))
         return problem.compress(control, data0), data0
 
     return _jit(start)

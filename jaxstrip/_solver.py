@@ -763,8 +763,9 @@ def interpolate_data(a: SceneData, b: SceneData, h):
         moves = jnp.any(jnp.stack([jnp.any(x != y) for x, y in ((a.p0, b.p0), (a.t0, b.t0), (a.e0, b.e0),
                                                                 (a.p1, b.p1), (a.t1, b.t1), (a.e1, b.e1))]))
         changes = jnp.any(a.q != b.q) if a.tip is None or b.tip is None else jnp.any(a.q != b.q) | jnp.any(a.tip != b.tip)
-        if a.points is not None and b.points is not None and a.points.shape == b.points.shape:
-            changes = changes | jnp.any(a.points != b.points)
+        for x, y in ((a.points, b.points), (a.moments, b.moments)):
+            if x is not None and y is not None and x.shape == y.shape:
+                changes = changes | jnp.any(x != y)
         loads_first = changes & moves
         h_load = jnp.where(loads_first, jnp.minimum(1.0, 2.0 * h), h)
         h = jnp.where(loads_first, jnp.maximum(0.0, 2.0 * h - 1.0), h)
@@ -782,9 +783,11 @@ def interpolate_data(a: SceneData, b: SceneData, h):
     # (The distributed load linearly, from zero at the default start.)
     q = b.q if a.q is None or b.q is None else (1 - h_load) * a.q + h_load * b.q
     tip = b.tip if a.tip is None or b.tip is None else (1 - h_load) * a.tip + h_load * b.tip
-    points = (b.points if a.points is None or b.points is None or a.points.shape != b.points.shape
-              else (1 - h_load) * a.points + h_load * b.points)
-    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q, tip, points)
+    def ramp(x, y):  # (point forces and moments with the load, where both have them)
+        return y if x is None or y is None or x.shape != y.shape else (1 - h_load) * x + h_load * y
+
+    d = SceneData(wbar, kg0, p0, t0, e0, p1, t1, e1, f1, b.a1, lam, b.nu, q, tip, ramp(a.points, b.points),
+                  ramp(a.moments, b.moments))
     return jax.tree.map(lambda x, y: jnp.where(h >= 1.0, x, y), b, d)
 
 

@@ -1,7 +1,8 @@
-"""Point forces inside the strip: a knot of multiplicity p at the load (the curvature's slope
-jumps there).  Checked against the linear cantilever's closed form, a shooting solution of the
-large-deflection cantilever with the force's jump integrated piecewise (``reference``), the
-balance of the clamps' reactions with the load, the envelope theorem (dPi/dF = -(gamma(a) - p0)),
+"""Point forces and moments inside the strip: a knot of multiplicity p at a force (the curvature's
+slope jumps there), p + 1 at a moment (the curvature jumps).  Checked against the linear
+cantilever's closed form, a shooting solution of the large-deflection cantilever with the force's
+jump integrated piecewise (``reference``), the exact circular arc under a point moment, the
+balance of the clamps' reactions with the loads, the envelope theorem (dPi/dF = -(gamma(a) - p0)),
 central differences of the energy in the force, a vmap against a loop, files and bad input."""
 
 import math
@@ -123,9 +124,50 @@ def test_bad_interior_point_loads_are_one_line_errors(loads, clips, fragment):
     assert "\n" not in str(info.value)
 
 
-def test_point_moments_and_traced_arc_lengths_are_refused():
-    with pytest.raises(InvalidSceneError, match="point moments are not supported"):
-        js.PointLoad(0.5, [0, 0, 1.0], moment=[0, 1.0, 0])
+@pytest.mark.parametrize("m, a", [(2.0, 0.6), (1.5, 0.37), (3.0, 1.0)])
+def test_point_moment_bends_a_circular_arc(m, a):
+    """A dead moment m B / L about the width direction at arc length a (inside, or at the free end)
+    bends the cantilever into a circular arc of curvature m / L up to a and leaves it straight
+    beyond: exact in closed form (positions, energy m^2 a B / (2 L)); the clamp's moment is -M; the
+    knot at the moment has multiplicity p + 1 (the curvature jumps)."""
+    sc = js.Scene(STRIP, START, None, point_loads=[js.PointLoad(a, [0.0, 0.0, 0.0], moment=[0.0, m * B, 0.0])])
+    sol = js.solve(sc)
+    assert sol.converged and sol.stats["formulation"] == "planar"
+    assert sol.meta.problem.disc.jumps == ((a,) if a < 1 else ())
+    th = -m * a
+    at_a = np.array([math.sin(m * a) / m, 0.0, -2.0 * math.sin(0.5 * m * a) ** 2 / m])
+    tip = at_a + (1.0 - a) * np.array([math.cos(th), 0.0, math.sin(th)])
+    _, x, _ = sol.sample(3)
+    np.testing.assert_allclose(np.asarray(x[-1]), tip, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(float(sol.energy) / B, 0.5 * m * m * a, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(sol.reactions.start.moment), [0.0, -m * B, 0.0], rtol=0, atol=1e-9 * m * B)
+
+
+def test_force_and_moment_between_two_clamps_balance():
+    """A planar strip between two clamps with a force and a moment at 0.4 L: the clamps' forces
+    and moments (about the origin) balance the loads."""
+    end = js.Clamp([0.8, 0.0, 0.1], [1, 0, 0], [0, 1, 0])
+    F, M = np.array([0.0, 0.0, -1.0 * B]), np.array([0.0, 2.0 * B, 0.0])
+    sol = js.solve(js.Scene(STRIP, START, end, point_loads=[js.PointLoad(0.4, F, moment=M)]))
+    assert sol.converged and sol.meta.problem.disc.jumps == (0.4,)
+    r = sol.reactions
+    _, x, _ = sol.sample(11)  # (sample 4 is at s = 0.4 L)
+    forces = np.asarray(r.start.force) + np.asarray(r.end.force) + F
+    moments = (np.asarray(r.start.moment) + np.asarray(r.end.moment) + np.cross(np.asarray(end.position), np.asarray(r.end.force))
+               + M + np.cross(np.asarray(x[4]), F))
+    assert np.abs(forces).max() < 1e-12 * B and np.abs(moments).max() < 1e-10 * B
+
+
+def test_3d_point_moments_and_traced_arc_lengths_are_refused():
+    """A dead moment in 3D has no potential: refused with the moment off the width direction or
+    with the full model forced; a traced arc length is refused where the load is built."""
+    tilted = js.Scene(STRIP, START, None, point_loads=[js.PointLoad(0.5, [0, 0, 0.0], moment=[0, 1.0, 1.0])])
+    with pytest.raises(InvalidSceneError, match="point moments are solved in the planar reduction") as info:
+        js.solve(tilted)
+    assert "\n" not in str(info.value)
+    planar = js.Scene(STRIP, START, None, point_loads=[js.PointLoad(0.5, [0, 0, 0.0], moment=[0, 1.0, 0.0])])
+    with pytest.raises(InvalidSceneError, match="Model\\(formulation='planar'\\)"):
+        js.solve(planar, model=js.Model())
     with pytest.raises(InvalidSceneError, match="must be a concrete number"):
         jax.jit(lambda a: js.PointLoad(a, [0, 0, 1.0]).force)(0.5)
 
