@@ -29,6 +29,7 @@ A scene file has three required tables and three optional ones::
     [[loads.point]]              # optional, repeatable: Scene.point_loads (inside the strip, or at a free end)
     arc_length = 1.0
     force = [0.0, 0.0, -0.01]
+    # moment = [0.0, 0.002, 0.0]     # optional: a point moment (planar scenes, along the width direction)
 
     [[clips]]                    # optional, repeatable: Scene.clips, in increasing arc length
     arc_length = 0.5
@@ -242,10 +243,11 @@ def scene_from_dict(doc: dict):
             if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
                 raise InvalidSceneError("[loads] point must be an array of tables: [[loads.point]] with arc_length and force")
             for e in entries:
-                _check_keys("loads.point", e, _POINT_KEYS, _POINT_KEYS)
+                _check_keys("loads.point", e, _POINT_KEYS + ("moment",), _POINT_KEYS)
                 try:
                     points.append(PointLoad(_number("loads.point", "arc_length", e["arc_length"]),
-                                            _vector("loads.point", "force", e["force"])))
+                                            _vector("loads.point", "force", e["force"]),
+                                            _vector("loads.point", "moment", e["moment"]) if "moment" in e else None))
                 except InvalidSceneError as err:
                     raise InvalidSceneError(f"[[loads.point]] {err}") from None
     clips = []
@@ -372,7 +374,8 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
     loads = {k: _host(v).tolist() for k, v in (("distributed", scene.distributed_load), ("gravity", scene.gravity))
              if v is not None}
     if scene.point_loads:
-        loads["point"] = [{"arc_length": float(_host(pl.arc_length)), "force": _host(pl.force).tolist()}
+        loads["point"] = [{"arc_length": float(_host(pl.arc_length)), "force": _host(pl.force).tolist(),
+                           **({} if pl.moment is None else {"moment": _host(pl.moment).tolist()})}
                           for pl in scene.point_loads]
     if loads:
         doc["loads"] = loads

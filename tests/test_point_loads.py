@@ -173,15 +173,18 @@ def test_3d_point_moments_and_traced_arc_lengths_are_refused():
 
 
 def test_interior_point_load_in_a_scene_file_and_the_command_line(tmp_path):
-    """An interior [[loads.point]] round-trips through TOML, and the command line solves it."""
+    """Interior [[loads.point]] tables (a force, a moment) round-trip through TOML, and the command
+    line solves the scene."""
     from jaxstrip.cli import main as cli
 
     sc = js.Scene(STRIP, START, js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, 1, 0]),
-                  point_loads=[js.PointLoad(0.3, [0, 0, -2.0 * B])])
+                  point_loads=[js.PointLoad(0.3, [0, 0, -2.0 * B]), js.PointLoad(0.7, [0, 0, 0], moment=[0, 0.5 * B, 0])])
     path = tmp_path / "scene.toml"
     js.save_scene(sc, path)
     back, _ = js.load_scene(path)
-    assert [pl.arc_length for pl in back.point_loads] == [0.3]
+    assert [pl.arc_length for pl in back.point_loads] == [0.3, 0.7]
+    assert back.point_loads[0].moment is None
+    np.testing.assert_array_equal(np.asarray(back.point_loads[1].moment), [0, 0.5 * B, 0])
     out = tmp_path / "result.json"
     assert cli(["solve", str(path), "--out", str(out)]) == 0
     import json
