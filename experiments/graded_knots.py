@@ -59,8 +59,9 @@ def main(out_dir="docs"):
         ok, ref, _, _ = energies[(0.0, NS[-1])]
         for (g, n), (conv, E, wall, why) in energies.items():
             change = f"{abs(E / ref - 1):.1e}" if conv and ok else "—"
+            energy = f"{E:.10g}" if conv else "—"  # (a refused solve's last iterate is not an equilibrium)
             rows.append(f"| {name} | {g:g} | {n} | {'yes' if conv else 'no: ' + why} | "
-                        f"{E:.10g} | {change} | {wall:.1f} |")
+                        f"{energy} | {change} | {wall:.1f} |")
     page = f"""# Graded knots
 
 `Discretisation(grading=g)` grades the knot spans towards both clamps (spans (1 - g) times the
