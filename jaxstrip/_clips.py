@@ -138,8 +138,17 @@ class ClippedSolution(_Equilibrium):
             force = jnp.zeros(3) if q is None else q * sc.strip.length
             if sc.end_force is not None:
                 force = force + sc.end_force
-            for pl in sc.point_loads:  # (at a free end: the last span's)
+            for pl in sc.point_loads:  # (inside the span, or at a free end)
                 force = force + pl.force
+                if pl.moment is not None:
+                    # A moment's work -(M . e0) theta in a planar scene counts theta from the span's
+                    # start tangent: add the turn phi_k of that tangent from the strip's start.
+                    t0 = self.scene.start.tangent / jnp.linalg.norm(self.scene.start.tangent, axis=-1, keepdims=True)
+                    tk = sc.start.tangent / jnp.linalg.norm(sc.start.tangent, axis=-1, keepdims=True)
+                    e0 = self.scene.start.width_direction
+                    e0 = e0 / jnp.linalg.norm(e0, axis=-1, keepdims=True)
+                    phi = jnp.arctan2(-jnp.sum(jnp.cross(t0, tk) * e0, axis=-1), jnp.sum(t0 * tk, axis=-1))
+                    total = total + jnp.sum(pl.moment * e0, axis=-1) * phi
             total = total - jnp.sum(force * offset, axis=-1)
         return total
 

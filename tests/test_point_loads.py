@@ -190,3 +190,19 @@ def test_interior_point_load_in_a_scene_file_and_the_command_line(tmp_path):
     import json
     doc = json.loads(out.read_text())
     np.testing.assert_allclose(doc["energy"], float(js.solve(sc).energy), rtol=1e-10)
+
+
+def test_a_clip_at_the_equilibriums_own_pose_keeps_the_potential_with_point_loads():
+    """A planar strip between two clamps under its load, a point force and a point moment at 0.7 L,
+    clipped at 0.4 L in its own equilibrium pose: the same energy and total potential (the spans'
+    loads, and the moment's angle, measured from the strip's start)."""
+    start, end = START, js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, 1, 0])
+    pls = [js.PointLoad(0.7, [0, 0, -1.0 * B], moment=[0, 0.5 * B, 0])]
+    sol = js.solve(js.Scene(STRIP, start, end, point_loads=pls, distributed_load=[0, 0, -2 * B]))
+    f = sol.fields(1001)
+    _, x, _ = sol.sample(1001)
+    clip = js.Clip(0.4, js.Clamp(np.asarray(x[400]), np.asarray(f["tangent"][400]), np.asarray(f["width_direction"][400])))
+    cs = js.solve(js.Scene(STRIP, start, end, point_loads=pls, distributed_load=[0, 0, -2 * B], clips=[clip]))
+    assert cs.converged and cs.spans[1].meta.problem.disc.jumps == (0.5,)
+    np.testing.assert_allclose(float(cs.energy), float(sol.energy), rtol=1e-8)
+    np.testing.assert_allclose(float(cs.stats["potential"]), float(sol.stats["potential"]), rtol=1e-9)
