@@ -203,6 +203,6 @@ def test_a_clip_at_the_equilibriums_own_pose_keeps_the_potential_with_point_load
     _, x, _ = sol.sample(1001)
     clip = js.Clip(0.4, js.Clamp(np.asarray(x[400]), np.asarray(f["tangent"][400]), np.asarray(f["width_direction"][400])))
     cs = js.solve(js.Scene(STRIP, start, end, point_loads=pls, distributed_load=[0, 0, -2 * B], clips=[clip]))
-    assert cs.converged and cs.spans[1].meta.problem.disc.jumps == (0.5,)
+    assert cs.converged and cs.spans[1].meta.problem.disc.jumps == pytest.approx((0.5,), abs=1e-15)
     np.testing.assert_allclose(float(cs.energy), float(sol.energy), rtol=1e-8)
     np.testing.assert_allclose(float(cs.stats["potential"]), float(sol.stats["potential"]), rtol=1e-9)
