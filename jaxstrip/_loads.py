@@ -69,27 +69,29 @@ def loads_of(scene) -> Loads:
 
 def moment_points(scene) -> tuple:
     """The arc lengths / L of the scene's point moments (a free end's at 1)."""
-    moments = scene.point_moments()
-    if not moments:
+    arcs = {a for a, _ in scene.point_moments()}
+    if not arcs:
         return ()
+    return tuple(sorted({min(_fraction(scene, pl), 1.0) for pl in scene.point_loads
+                         if pl.moment is not None and pl.arc_length in arcs}))
+
+
+def _fraction(scene, pl) -> float:
+    """A point load's arc length / L: as its Scene found it (concrete length), else refused."""
+    if pl.fraction is not None:
+        return pl.fraction
     if isinstance(scene.strip.length, jax.core.Tracer):
-        raise InvalidSceneError("point moments need a concrete strip length; do not sweep, vmap or differentiate the "
-                                "length of a strip with point loads")
-    L = float(np.asarray(scene.strip.length))
-    return tuple(min(s / L, 1.0) for s, _ in moments)
+        raise InvalidSceneError("point loads inside the strip need a concrete strip length (their arc lengths / L place "
+                                "knots); do not sweep, vmap or differentiate the length of a strip with point loads")
+    return pl.arc_length / float(np.asarray(scene.strip.length))
 
 
 def point_kinks(scene) -> tuple:
     """The arc lengths / L of the scene's interior point loads (the knots of multiplicity p
     that ``solve`` puts there)."""
-    inner = scene.interior_point_loads()
-    if not inner:
-        return ()
-    if isinstance(scene.strip.length, jax.core.Tracer):
-        raise InvalidSceneError("interior point loads need a concrete strip length (their arc lengths / L place "
-                                "knots); do not sweep, vmap or differentiate the length of a strip with point loads")
-    L = float(np.asarray(scene.strip.length))
-    return tuple(s / L for s, _ in inner)
+    arcs = {a for a, _ in scene.interior_point_loads()}
+    return tuple(sorted({_fraction(scene, pl) for pl in scene.point_loads
+                         if not scene._at_end(pl) and pl.arc_length in arcs}))
 
 
 def distributed_load(scene):

@@ -240,12 +240,14 @@ class PointLoad:
     arc_length: float
     force: np.ndarray
     moment: np.ndarray | None = None
-    # Whether the load acts at the free end rather than inside the strip: set by the Scene that
-    # holds it (None until then).
+    # Whether the load acts at the free end rather than inside the strip, and its arc length as a
+    # fraction of the strip's length: set by the Scene that holds it (None until then).
     at_end: bool | None = None
-    # The arc length and ``at_end`` are static (Python values, not pytree leaves): they decide
-    # where the strip carries the load (a knot there, or the free end) inside jit and vmap too.
-    _static_fields = ("arc_length", "at_end")
+    fraction: float | None = None
+    # The arc length, ``at_end`` and ``fraction`` are static (Python values, not pytree leaves):
+    # they decide where the strip carries the load (a knot there, or the free end) inside jit and
+    # vmap too.
+    _static_fields = ("arc_length", "at_end", "fraction")
 
     def __post_init__(self):
         if isinstance(self.arc_length, jax.core.Tracer):
@@ -344,8 +346,9 @@ class Scene:
             if _concrete(self.strip.length):  # (where each load acts, fixed here for every transformation)
                 L = float(np.asarray(self.strip.length))
                 object.__setattr__(self, "point_loads", tuple(
-                    dataclasses.replace(pl, at_end=self.end is None and abs(pl.arc_length - L) <= 1e-12 * L)
-                    if pl.at_end is None else pl for pl in loads))
+                    dataclasses.replace(pl, at_end=(self.end is None and abs(pl.arc_length - L) <= 1e-12 * L
+                                                    if pl.at_end is None else pl.at_end), fraction=pl.arc_length / L)
+                    for pl in loads))
         if self.end is None and self.end_force is not None:
             raise InvalidSceneError("end_force puts an end clamp under load control and needs end=Clamp(...); a free end "
                                     "(end=None) takes no end_force")

@@ -289,6 +289,9 @@ def sweep(scene: Scene, *, method: str = "newton", model: Model | None = None,
         raise TypeError(f"scene must be a jaxstrip.Scene, got {type(scene).__name__}")
     if not fields:
         raise InvalidSceneError(f"sweep needs at least one field to sweep; one of {', '.join(SWEEP_FIELDS)}")
+    if "length" in fields and any(not scene._at_end(pl) or pl.moment is not None for pl in scene.point_loads):
+        raise InvalidSceneError("sweep over length with point loads inside the strip (or moments): their arc lengths / "
+                                "L place knots; sweep another field, or solve each length on its own")
     if scene.clips:
         return _clipped_sweep(scene, fields, method=method, model=model, discretisation=discretisation,
                               constraints=constraints, tol=tol, devices=devices, continuation=continuation)

@@ -206,3 +206,18 @@ def test_a_clip_at_the_equilibriums_own_pose_keeps_the_potential_with_point_load
     assert cs.converged and cs.spans[1].meta.problem.disc.jumps == pytest.approx((0.5,), abs=1e-15)
     np.testing.assert_allclose(float(cs.energy), float(sol.energy), rtol=1e-8)
     np.testing.assert_allclose(float(cs.stats["potential"]), float(sol.stats["potential"]), rtol=1e-9)
+
+
+def test_sweep_with_an_interior_force_equals_a_loop_and_refuses_the_length():
+    """js.sweep over the width of a planar strip between two clamps with a force at 0.3 L equals a
+    loop of solves (the knot's position is the load's, read when the scene was built); sweeping the
+    length, which would move the knot, is refused in one line."""
+    sc = js.Scene(STRIP, START, js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, 1, 0]), point_loads=[js.PointLoad(0.3, [0, 0, -2 * B])])
+    widths = jnp.array([0.01, 0.02, 0.03])
+    sw = js.sweep(sc, width=widths)
+    loop = [float(js.solve(js.Scene(js.Strip(1.0, float(w), 1e-3, 1e9, 0.0), sc.start, sc.end,
+                                    point_loads=sc.point_loads)).energy) for w in widths]
+    np.testing.assert_allclose(np.asarray(sw.energy), loop, rtol=1e-12)
+    with pytest.raises(InvalidSceneError, match="sweep over length with point loads") as info:
+        js.sweep(sc, length=jnp.array([1.0, 1.1]))
+    assert "\n" not in str(info.value)
