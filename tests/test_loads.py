@@ -337,7 +337,7 @@ def test_point_force_at_the_free_end():
     (lambda: js.Scene(STRIP, START, None, point_loads=[js.PointLoad(1.5, [0.0, 0.0, -1.0])]), "inside the strip"),
     (lambda: js.Scene(STRIP, START, js.Clamp([0.5, 0, 0], [1, 0, 0], [0, 1, 0]),
                       point_loads=[js.PointLoad(1.0, [0.0, 0.0, -1.0])]), "the clamp carries it"),
-    (lambda: js.PointLoad(1.0, [0.0, 0.0, -1.0], moment=[0.0, 1.0, 0.0]), "point moments are not supported"),
+    (lambda: js.PointLoad(1.0, [0.0, 0.0, -1.0], moment=[0.0, float("nan"), 0.0]), "moment must be finite"),
     (lambda: js.PointLoad(1.0, [0.0, float("nan"), 0.0]), "must be finite"),
 ])
 def test_bad_point_loads_are_refused_in_one_line(build, message):
