@@ -49,6 +49,7 @@ LONGEST_FIRST = (
     "test_resolution",  # 83
     "test_implicit",  # 76
     "test_sweep_path",  # 76
+    "test_point_loads",  # about 150 (both formulations under point loads, a 3D derivative check)
     "test_ribbon_energy",  # 62
     "test_structured",  # 51
     "test_cli_workbench",  # 37

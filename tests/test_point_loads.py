@@ -31,19 +31,22 @@ def cantilever(P, a, q=0.0):
 
 @pytest.mark.parametrize("model", list(MODELS))
 def test_small_interior_force_gives_the_linear_cantilever(model):
-    """P = 1e-6 B / L^2 at a = 0.6 L: tip deflection P a^2 (3 L - a) / (6 B) and tip rotation
-    P a^2 / (2 B) (the strip beyond the load stays straight) to 1e-8 relative; the clamp carries
-    the force and the moment P a; the discretisation has its kink at the load."""
-    P, a = 1e-6, 0.6
-    sol = js.solve(cantilever(P, a), model=MODELS[model])
+    """P = 1e-6 B / L^2 at a = 0.37 L with a uniform q = 1e-6 B / L^3 (the loads of the large
+    deflection test below, so that both share their compiled programs): by superposition of linear
+    beam theory, tip deflection q L^4 / (8 B) + P a^2 (3 L - a) / (6 B) and tip rotation
+    q L^3 / (6 B) + P a^2 / (2 B) to 1e-8 relative; the clamp carries the force P + q L and the
+    moment P a + q L^2 / 2; the discretisation has its kink at the load."""
+    P, q, a = 1e-6, 1e-6, 0.37
+    sol = js.solve(cantilever(P, a, q=q), model=MODELS[model])
     assert sol.converged and sol.stats["formulation"] == model
-    assert sol.meta.problem.disc.kinks == (0.6,)
+    assert sol.meta.problem.disc.kinks == (a,)
     _, x, _ = sol.sample(3)
-    np.testing.assert_allclose(-float(x[-1][2]), P * a**2 * (3 - a) / 6, rtol=1e-8)
+    np.testing.assert_allclose(-float(x[-1][2]), q / 8 + P * a**2 * (3 - a) / 6, rtol=1e-8)
     t = np.asarray(sol.fields(3)["tangent"][-1])
-    np.testing.assert_allclose(-math.atan2(t[2], t[0]), P * a**2 / 2, rtol=1e-8)
-    np.testing.assert_allclose(np.asarray(sol.reactions.start.force), [0, 0, P * B], rtol=0, atol=1e-12 * P * B)
-    np.testing.assert_allclose(float(sol.reactions.start.moment[1]), -P * B * a, rtol=1e-6)
+    np.testing.assert_allclose(-math.atan2(t[2], t[0]), q / 6 + P * a**2 / 2, rtol=1e-8)
+    np.testing.assert_allclose(np.asarray(sol.reactions.start.force), [0, 0, (P + q) * B], rtol=0,
+                               atol=1e-12 * (P + q) * B)
+    np.testing.assert_allclose(float(sol.reactions.start.moment[1]), -(P * a + q / 2) * B, rtol=1e-6)
 
 
 @pytest.mark.parametrize("model", list(MODELS))
@@ -68,6 +71,31 @@ def _sideways(F):
     return js.Scene(sc.strip, sc.start, sc.end, point_loads=[js.PointLoad(0.5 * float(sc.strip.length), F)])
 
 
+def test_interior_force_envelope_theorem_by_differences():
+    """A planar strip between two clamps with a force at 0.3 L: central differences of converged
+    solves' total potential in the force equal minus the load point's displacement from the start
+    clamp (envelope theorem, 1e-7); the clamps' forces balance the load.  (Derivatives by
+    jax.grad through the solve: the slow 3D test below, whose first jax.grad costs a minute.)"""
+    end = js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, 1, 0])
+    F = np.array([0.3, 0.0, -2.0]) * B
+
+    def potential(f):
+        return float(js.solve(js.Scene(STRIP, START, end, point_loads=[js.PointLoad(0.3, f)]), init=sol, tol=1e-13,
+                              accuracy=None).stats["potential"])
+
+    sol = js.solve(js.Scene(STRIP, START, end, point_loads=[js.PointLoad(0.3, F)]))
+    _, x, _ = sol.sample(11)  # (sample 3 is at s = 0.3 L)
+    h = 1e-4 * B
+    for i in (0, 2):
+        e = np.zeros(3)
+        e[i] = h
+        fd = (potential(F + e) - potential(F - e)) / (2 * h)
+        np.testing.assert_allclose(fd, -float(x[3][i]), rtol=0, atol=1e-7)
+    r = sol.reactions
+    assert np.abs(np.asarray(r.start.force) + np.asarray(r.end.force) + F).max() < 1e-12 * B
+
+
+@pytest.mark.slow
 def test_interior_force_in_3d_balance_envelope_and_differences():
     """The spatial example pushed sideways at mid-length (full model): the clamps' forces balance
     the load; the potential's derivative in the force (jax.grad through the solve) is minus the
