@@ -429,11 +429,14 @@ class Scene:
             seen.append((i, s))
 
     def _at_end(self, pl) -> bool:
-        """Whether a point load acts at the free end (as its Scene found it; a scene built on a
-        traced length puts its loads at a free end there)."""
+        """Whether a point load acts at the free end (as its Scene found it)."""
         if self.end is not None:
             return False
-        return True if pl.at_end is None else pl.at_end
+        if pl.at_end is None:  # (a free-ended scene built on a traced length: where the load is is unknown)
+            raise InvalidSceneError("point loads on a strip with a free end need a concrete strip length when the "
+                                    "Scene is built (to tell the end from the inside); build the Scene outside "
+                                    "jax.jit / jax.vmap, or differentiate with respect to other fields")
+        return pl.at_end
 
     def tip_loads(self) -> tuple:
         """The point loads at the free end (``Scene(end=None)``)."""

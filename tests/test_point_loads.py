@@ -249,3 +249,15 @@ def test_sweep_with_an_interior_force_equals_a_loop_and_refuses_the_length():
     with pytest.raises(InvalidSceneError, match="sweep over length with point loads") as info:
         js.sweep(sc, length=jnp.array([1.0, 1.1]))
     assert "\n" not in str(info.value)
+
+
+def test_a_free_ended_scene_of_traced_length_with_point_loads_is_refused():
+    """Built on a traced length, a free-ended scene cannot tell a load at its end from one inside
+    it: refused in one line instead of guessing."""
+    def energy(L):
+        strip = js.Strip(L, 0.01, 1e-3, 1e9, 0.0)
+        return js.solve(js.Scene(strip, START, None, point_loads=[js.PointLoad(0.5, [0, 0, -B])])).energy
+
+    with pytest.raises(InvalidSceneError, match="need a concrete strip length when the Scene is built") as info:
+        jax.jit(energy)(1.0)
+    assert "\n" not in str(info.value)
