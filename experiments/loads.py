@@ -89,24 +89,31 @@ def cantilever_table():
     return rows, linear
 
 
+def _point_force_errors(P, a, qbar, model):
+    """The cantilever under a downward force P B / L^2 at arc length a L (and the weight q B / L^3)
+    against the shooting solution: (solution, tip x error, tip z error, potential relative error,
+    start clamp force / (P + q L))."""
+    ref = loaded_cantilever(qbar, tip=P, at=a)
+    scene = js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B] if qbar else None,
+                     point_loads=[js.PointLoad(a, [0.0, 0.0, -P * B])])
+    sol = js.solve(scene, model=model)
+    x, _ = _tip(sol)
+    pot = float(sol.stats["potential"]) / B
+    fz = float(np.asarray(sol.reactions.start.force)[2]) / B
+    return (sol, abs(x[0] - ref.tip[0]), abs(x[2] - ref.tip[1]), abs(pot - ref.potential) / abs(ref.potential),
+            fz / (P + qbar))
+
+
 def tip_rows():
     """Point forces at the free end, with and without the weight, against the shooting solution."""
     rows = ["| P L²/B | q L³/B | model | tip x error / L | tip z error / L | potential rel. error | start clamp force / (P + q L) |",
             "|---|---|---|---|---|---|---|"]
     for P, qbar in ((1e-4, 0.0), (5.0, 0.0), (5.0, 10.0)):
-        ref = loaded_cantilever(qbar, tip=P)
         for model in (None, js.Model()):
             if model is not None and (P, qbar) != (5.0, 10.0):
                 continue
-            scene = js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B] if qbar else None,
-                             point_loads=[js.PointLoad(1.0, [0.0, 0.0, -P * B])])
-            sol = js.solve(scene, model=model)
-            x, _ = _tip(sol)
-            pot = float(sol.stats["potential"]) / B
-            fz = float(np.asarray(sol.reactions.start.force)[2]) / B
-            rows.append(f"| {P:g} | {qbar:g} | {sol.stats['formulation']} | {abs(x[0] - ref.tip[0]):.1e} | "
-                        f"{abs(x[2] - ref.tip[1]):.1e} | {abs(pot - ref.potential) / abs(ref.potential):.1e} | "
-                        f"{fz / (P + qbar):.12f} |")
+            sol, ex, ez, ep, fz = _point_force_errors(P, 1.0, qbar, model)
+            rows.append(f"| {P:g} | {qbar:g} | {sol.stats['formulation']} | {ex:.1e} | {ez:.1e} | {ep:.1e} | {fz:.12f} |")
     return rows
 
 
@@ -115,22 +122,16 @@ def interior_rows():
     piecewise), and the small-force closed form of linear beam theory."""
     rows = ["| P L²/B at a / L | q L³/B | model | n_control | tip x error / L | tip z error / L | potential rel. error | "
             "energy error estimate | start clamp force / (P + q L) |", "|---|---|---|---|---|---|---|---|---|"]
+    small = None
     for P, a, qbar in ((1e-6, 0.6, 0.0), (2.0, 0.6, 0.0), (5.0, 0.37, 10.0), (10.0, 0.5, 30.0)):
-        ref = loaded_cantilever(qbar, tip=P, at=a)
         for model in (None, js.Model()):
-            scene = js.Scene(STRIP, START, None, distributed_load=[0.0, 0.0, -qbar * B] if qbar else None,
-                             point_loads=[js.PointLoad(a, [0.0, 0.0, -P * B])])
-            sol = js.solve(scene, model=model)
-            x, _ = _tip(sol)
-            pot = float(sol.stats["potential"]) / B
-            fz = float(np.asarray(sol.reactions.start.force)[2]) / B
+            sol, ex, ez, ep, fz = _point_force_errors(P, a, qbar, model)
+            small = sol if small is None else small  # (the first: the small force, planar reduction)
             rows.append(f"| {P:g} at {a:g} | {qbar:g} | {sol.stats['formulation']} | {sol.stats['n_control']} | "
-                        f"{abs(x[0] - ref.tip[0]):.1e} | {abs(x[2] - ref.tip[1]):.1e} | "
-                        f"{abs(pot - ref.potential) / abs(ref.potential):.1e} | "
-                        f"{float(sol.stats['energy_error_estimate']):.1e} | {fz / (P + qbar):.12f} |")
+                        f"{ex:.1e} | {ez:.1e} | {ep:.1e} | {float(sol.stats['energy_error_estimate']):.1e} | "
+                        f"{fz:.12f} |")
     P, a = 1e-6, 0.6
-    sol = js.solve(js.Scene(STRIP, START, None, point_loads=[js.PointLoad(a, [0.0, 0.0, -P * B])]))
-    x, _ = _tip(sol)
+    x, _ = _tip(small)
     closed = P * a**2 * (3 - a) / 6
     text = (f"Small force P L²/B = {P:g} at a = {a:g} L against linear beam theory, tip deflection "
             f"P a² (3 L − a) / (6 B): relative error {abs(-x[2] / closed - 1):.1e}.")

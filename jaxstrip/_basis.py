@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import BSpline
 
-__all__ = ["Basis", "make_basis", "evaluate_basis", "element_breaks"]
+__all__ = ["Basis", "make_basis", "evaluate_basis", "element_breaks", "subdivide", "gauss_rule"]
 
 
 def element_breaks(n_elem: int, grading: float = 0.0) -> np.ndarray:
@@ -32,6 +32,28 @@ def element_breaks(n_elem: int, grading: float = 0.0) -> np.ndarray:
     u = x - grading * np.sin(2.0 * np.pi * x) / (2.0 * np.pi)
     u[0], u[-1] = 0.0, 1.0
     return u
+
+
+def subdivide(bounds: np.ndarray, per_span: int) -> np.ndarray:
+    """The points splitting every span [bounds_e, bounds_e+1] into ``per_span`` equal parts: the
+    spans' left ends and the inner points, in order, (n_elem * per_span,) (the last bound not
+    included)."""
+    b = np.asarray(bounds, float)
+    return (b[:-1, None] + np.diff(b)[:, None] * np.arange(per_span)[None, :] / per_span).ravel()
+
+
+def gauss_rule(bounds: np.ndarray, points: int, uniform: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre abscissae and weights, ``points`` per knot span of ``bounds`` (on uniform
+    spans from the exact i / n_elem and 1 / n_elem)."""
+    n_elem = len(bounds) - 1
+    xg, wg = np.polynomial.legendre.leggauss(points)
+    if uniform:
+        h = np.full(n_elem, 1.0 / n_elem)
+        left = np.arange(n_elem) * h
+    else:
+        h = np.diff(bounds)
+        left = np.asarray(bounds[:-1])
+    return (left[:, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel(), (0.5 * h[:, None] * wg[None, :]).ravel()
 
 
 def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> np.ndarray:
@@ -175,15 +197,7 @@ def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: t
         )
     knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks), tuple(jumps))
     n_elem = len(bounds) - 1
-    xg, wg = np.polynomial.legendre.leggauss(n_gauss)
-    if grading == 0.0 and not kinks and not jumps:  # (uniform: the spans' left ends and lengths exactly as i / n_elem and 1 / n_elem)
-        h = np.full(n_elem, 1.0 / n_elem)
-        left = np.arange(n_elem) * h
-    else:
-        h = np.diff(bounds)
-        left = bounds[:-1]
-    u = (left[:, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel()
-    weight = (0.5 * h[:, None] * wg[None, :]).ravel()
+    u, weight = gauss_rule(bounds, n_gauss, grading == 0.0 and not kinks and not jumps)
     element = np.repeat(np.arange(n_elem), n_gauss)
     values = np.stack([_design(knots, degree, u, k) for k in range(3)])
     cols = first[element][:, None] + np.arange(degree + 1)[None, :]
@@ -207,10 +221,11 @@ def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = 
     vander = np.vander(x, p + 1, increasing=True)
     C = np.zeros((n_elem, p + 1, p + 1))
     for e in range(n_elem):
-        u = (e + x) / n_elem if uniform else bounds[e] + x * (bounds[e + 1] - bounds[e])
-        # (At the span's right end the design matrix takes the next span's value for a
-        # discontinuous basis; the polynomial is fitted on the span's closed interval from inside.)
-        u = np.minimum(u, np.nextafter(bounds[e + 1], 0.0)) if not uniform else u
+        if uniform:
+            u = (e + x) / n_elem
+        else:  # (at a jump the design matrix takes the next span's value at the span's right end:
+            #     the polynomial is fitted from inside the span)
+            u = np.minimum(bounds[e] + x * (bounds[e + 1] - bounds[e]), np.nextafter(bounds[e + 1], 0.0))
         vals = _design(knots, p, u, 0)[:, first[e] : first[e] + p + 1]  # (p+1 points, p+1 functions)
         C[e] = np.linalg.solve(vander, vals).T
     return C

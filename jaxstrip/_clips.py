@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._diagnostics import SolveStats
+from ._geometry import normalise
 from ._loads import distributed_load
 from ._scene import Scene
 from ._solution import Reaction, Reactions, SolveError, _Equilibrium
@@ -129,12 +130,12 @@ class ClippedSolution(_Equilibrium):
         """The strip's total potential from the spans': each span's loads do work relative to its
         own start point, the strip's relative to the strip's start (``Scene``), so the sum is
         corrected by the loads' resultants times the spans' start offsets."""
-        p0 = self.scene.start.position
+        start = self.scene.start
+        p0, t0, e0 = start.position, normalise(start.tangent), normalise(start.width_direction)
         q = distributed_load(self.spans[0].scene)
         total = summed
-        for k, sol in enumerate(self.spans):
+        for sol in self.spans:
             sc = sol.scene
-            offset = sc.start.position - p0
             force = jnp.zeros(3) if q is None else q * sc.strip.length
             if sc.end_force is not None:
                 force = force + sc.end_force
@@ -142,14 +143,11 @@ class ClippedSolution(_Equilibrium):
                 force = force + pl.force
                 if pl.moment is not None:
                     # A moment's work -(M . e0) theta in a planar scene counts theta from the span's
-                    # start tangent: add the turn phi_k of that tangent from the strip's start.
-                    t0 = self.scene.start.tangent / jnp.linalg.norm(self.scene.start.tangent, axis=-1, keepdims=True)
-                    tk = sc.start.tangent / jnp.linalg.norm(sc.start.tangent, axis=-1, keepdims=True)
-                    e0 = self.scene.start.width_direction
-                    e0 = e0 / jnp.linalg.norm(e0, axis=-1, keepdims=True)
+                    # start tangent: add the turn phi of that tangent from the strip's start.
+                    tk = normalise(sc.start.tangent)
                     phi = jnp.arctan2(-jnp.sum(jnp.cross(t0, tk) * e0, axis=-1), jnp.sum(t0 * tk, axis=-1))
                     total = total + jnp.sum(pl.moment * e0, axis=-1) * phi
-            total = total - jnp.sum(force * offset, axis=-1)
+            total = total - jnp.sum(force * (sc.start.position - p0), axis=-1)
         return total
 
     # ------------------------------------------------------------------ batches (sweep, vmap)

@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._basis import Basis, _design, evaluate_basis, make_basis
+from ._basis import Basis, _design, evaluate_basis, make_basis, subdivide
 from ._clamps import end_pose_error, end_terms, merit_scale
 from ._geometry import frame_matrix
 from ._energy import bending_density, regularity_variable
@@ -843,8 +843,7 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
         grid = np.linspace(0.0, 1.0, 16 * basis.n_elem + 1)
         check_span = np.minimum(np.floor(grid * basis.n_elem).astype(int), basis.n_elem - 1)
     else:
-        b = basis.bounds
-        grid = np.concatenate([(b[:-1, None] + np.diff(b)[:, None] * np.arange(16)[None, :] / 16).ravel(), [1.0]])
+        grid = np.concatenate([subdivide(basis.bounds, 16), [1.0]])
         check_span = np.minimum(np.arange(len(grid)) // 16, basis.n_elem - 1)
     check_basis = np.stack([_design(basis.knots, p, grid, k) for k in range(2)])
     check_cols = basis.first[check_span][:, None] + np.arange(p + 1)[None, :]
@@ -857,7 +856,7 @@ def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, 
     load_s = load_w = load_step = load_h = load_basis = None
     if loads.distributed:
         N = kinematics.n_steps
-        load_s, load_w = load_points(kinematics.step_start)
+        load_s, load_w = load_points(N if basis.uniform else kinematics.step_start)
         load_step = np.repeat(np.arange(N), LOAD_GAUSS)
         start = kinematics.step_start[load_step]
         load_h = load_s - start

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._basis import Basis, _design, evaluate_basis
+from ._basis import Basis, _design, evaluate_basis, subdivide
 from ._geometry import _SO3_GENERATORS, frame_matrix
 from ._lie import (MAGNUS_NODES, Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
                    product, se3_exp, small_matmul, small_matvec)
@@ -446,9 +446,7 @@ def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_ba
     n_steps = basis.n_elem * substeps
     graded = not basis.uniform
     if graded:
-        b = basis.bounds
-        step_start = np.concatenate([(b[:-1, None] + np.diff(b)[:, None] * np.arange(substeps)[None, :] / substeps).ravel(),
-                                     [1.0]])
+        step_start = np.concatenate([subdivide(basis.bounds, substeps), [1.0]])
         step_h = np.diff(step_start)
         nodes = step_start[:-1, None] + step_h[:, None] * MAGNUS_NODES[None, :]
     else:

@@ -107,15 +107,14 @@ def distributed_load(scene):
 
 def load_points(steps, per_step: int = LOAD_GAUSS) -> tuple[np.ndarray, np.ndarray]:
     """Arc lengths (n_steps * per_step,) and weights of Gauss-Legendre quadrature on each
-    integration step: ``steps`` the number of equal steps of [0, 1], or the steps' start points
-    (N + 1,) with the last at 1."""
+    integration step: ``steps`` the number of equal steps of [0, 1] (an int), or the steps' start
+    points (N + 1,), the last at 1 (steps of unequal length)."""
     x, w = np.polynomial.legendre.leggauss(per_step)
+    if np.ndim(steps) == 0:
+        h = 1.0 / steps
+        s = (np.arange(steps)[:, None] + 0.5 * (x[None, :] + 1.0)) * h
+        return s.ravel(), np.broadcast_to(0.5 * h * w, (steps, per_step)).ravel().copy()
     starts = np.asarray(steps, float)
-    if starts.ndim == 0 or np.allclose(np.diff(starts), 1.0 / (len(starts) - 1), rtol=0, atol=1e-15):
-        n_steps = int(steps) if starts.ndim == 0 else len(starts) - 1
-        h = 1.0 / n_steps
-        s = (np.arange(n_steps)[:, None] + 0.5 * (x[None, :] + 1.0)) * h
-        return s.ravel(), np.broadcast_to(0.5 * h * w, (n_steps, per_step)).ravel().copy()
     h = np.diff(starts)
     s = starts[:-1, None] + 0.5 * h[:, None] * (x[None, :] + 1.0)
     return s.ravel(), (0.5 * h[:, None] * w[None, :]).ravel()

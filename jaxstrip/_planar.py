@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._basis import _design
+from ._basis import _design, gauss_rule
 from ._darboux import (MIN_PREBEND, DarbouxProblem, augmented_objective, intrinsic_ipopt_nlp, loop_penalty,
                        make_darboux_problem, merit_scale)
 from ._loads import NO_LOADS, Loads
@@ -508,7 +508,7 @@ def _integrated_basis(basis, s):
     quadrature of the span-wise polynomials on every span below s and on the partial span)."""
     p = basis.degree
     xg, wg = np.polynomial.legendre.leggauss(p + 1)
-    edges = np.linspace(0.0, 1.0, basis.n_elem + 1) if basis.uniform else basis.bounds
+    edges = basis.bounds
     per_span = []
     for a, b in zip(edges[:-1], edges[1:]):
         nodes = a + (b - a) * 0.5 * (xg + 1.0)
@@ -530,19 +530,8 @@ def _integrated_basis(basis, s):
 def make_planar_problem(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS) -> PlanarProblem:
     base = make_darboux_problem(disc, Model(width_term=model.width_term, clamp_ruling="free"))
     basis = base.basis
-    if basis.uniform:
-        h = np.full(basis.n_elem, 1.0 / basis.n_elem)
-        left = np.arange(basis.n_elem) * h
-    else:
-        h, left = np.diff(basis.bounds), basis.bounds[:-1]
-
-    def rule(points):
-        xg, wg = np.polynomial.legendre.leggauss(points)
-        return ((left[:, None] + h[:, None] * 0.5 * (xg[None, :] + 1.0)).ravel(),
-                (0.5 * h[:, None] * wg[None, :]).ravel())
-
-    s, w = rule(N_QUAD)
-    s_check, w_check = rule(N_CHECK)
+    s, w = gauss_rule(basis.bounds, N_QUAD, basis.uniform)
+    s_check, w_check = gauss_rule(basis.bounds, N_CHECK, basis.uniform)
     B0, wq = np.asarray(basis.values[0]), np.asarray(basis.weight)
     return PlanarProblem(darboux=base, disc=disc, model=model, n_free=disc.n_control,
                          n_constraints=0 if loads.free_end else (2 if loaded else 3), groups=np.arange(disc.n_control),
