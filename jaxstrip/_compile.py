@@ -13,6 +13,7 @@ own ``jax.jit`` the outer program's options apply (jaxstrip's inner jits are inl
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 
 import jax
@@ -23,13 +24,28 @@ except ImportError:  # pragma: no cover
     def _top_level():
         return False
 
-__all__ = ["jit", "jit_chain", "compiler_options"]
+try:  # (jax's context that makes the evaluation trace the current one; private, so guarded)
+    from jax._src.core import eval_trace as _eval_trace, set_current_trace as _set_current_trace
+except ImportError:  # pragma: no cover
+    _eval_trace = None
+
+__all__ = ["jit", "jit_chain", "compiler_options", "outside_transformations"]
+
+
+def outside_transformations():
+    """A context in which calls on concrete arrays run as outside any JAX transformation, for
+    the solve of a scene's values under an eager ``jax.grad`` or ``jax.jvp``
+    (``_solve.attach_derivatives``): a jitted call there would otherwise be bound to the
+    ambient transformation and compile its program anew instead of reusing the solve's."""
+    if _eval_trace is None:  # pragma: no cover
+        return contextlib.nullcontext()
+    return _set_current_trace(_eval_trace)
 
 
 def _concrete(args) -> bool:
     """Whether a call may run the top-level programs: outside any JAX transformation, or inside
-    one on concrete arrays only (the primal pass of a ``custom_jvp`` rule under an eager
-    ``jax.grad``), where the programs compiled for the solve itself serve it unchanged."""
+    one on concrete arrays only (inside the derivative rules of an eager ``jax.grad``,
+    ``_solve.attach_derivatives``), where the programs compiled for the solve serve unchanged."""
     if _top_level():
         return True
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
@@ -99,13 +115,9 @@ class _Chained:
     ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
     """
 
-    def __init__(self, first, second, meanwhile=None, traced_first=None):
+    def __init__(self, first, second, meanwhile=None):
         self._first = _Jitted(first)
         self._second = _Jitted(second)
-        # What runs the first part inside a transformation: the first program, traced, or the
-        # caller's wrapper ``traced_first(first program)`` (for example a custom derivative rule
-        # whose primal pass calls the compiled program).
-        self._traced_first = self._first if traced_first is None else traced_first(self._first)
         # Called on this thread after the second program's compile, while the first is still
         # compiling on the worker (for example to compile a program a caller will need next).
         self._meanwhile = meanwhile
@@ -114,7 +126,7 @@ class _Chained:
 
     def __call__(self, *args):
         if not _concrete(args):
-            return self._second(self._traced_first(*args), *args)
+            return self._second(self._first(*args), *args)
         leaves, tree = jax.tree.flatten(args)
         key = (tree, tuple(_signature(x) for x in leaves))
         programs = self._programs.get(key)
@@ -142,8 +154,7 @@ class _Chained:
         return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
 
 
-def jit_chain(first, second, meanwhile=None, traced_first=None):
+def jit_chain(first, second, meanwhile=None):
     """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``);
-    ``meanwhile()`` runs while the first still compiles; ``traced_first(chain)`` (optional) makes
-    the function that replaces the first part inside transformations."""
-    return _Chained(first, second, meanwhile, traced_first)
+    ``meanwhile()`` runs while the first still compiles."""
+    return _Chained(first, second, meanwhile)

@@ -31,11 +31,12 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from ._linalg import as_dense, kkt_dense_solve
 from ._solver import SolverOptions, Stage, grad_and_constraints, run_solver
 
-__all__ = ["equilibrium", "constrained_spectrum", "SINGULAR_CONDITION"]
+__all__ = ["equilibrium", "constrained_spectrum", "SINGULAR_CONDITION", "output_jacobians", "with_jacobians"]
 
 # A KKT system whose reduced Hessian (or clamp Jacobian) is conditioned worse than this loses every
 # digit of a float64 solve: the derivative is reported as undefined.
@@ -114,3 +115,43 @@ def kkt_tangent(problem, stage: Stage, data, ddata):
     # (Scaling by a primal constant keeps the tangent linear, so reverse mode can transpose it.)
     undefined = jnp.where(bad, jnp.nan, 1.0)
     return dz * undefined, dlam * undefined
+
+
+def output_jacobians(problem, stage: Stage, data, extra, outputs):
+    """The Jacobians of an equilibrium's outputs with respect to the scene, as matrices.
+
+    ``outputs(z, lam, data, extra)`` are the quantities to differentiate (``extra``: inputs
+    besides the scene data, such as the bending stiffness); along each unit direction e of the
+    flattened (data, extra), the tangent (dz, dlam) (``kkt_tangent``) and the outputs' forward
+    derivative along (dz, dlam, e) give one column.  Returns the outputs' pytree with a trailing
+    axis over the directions (NaN where the derivative does not exist).
+
+    Why matrices: forward derivatives of a few dozen directions compile and run fast, and the
+    derivative rule that applies them (``with_jacobians``) is a product with a constant matrix,
+    whose transpose (reverse mode) is another product, not a transposed program of the solve's
+    second derivatives."""
+    flat, unravel = ravel_pytree((data, extra))
+
+    def along(e):
+        dd, dextra = unravel(e)
+        dz, dlam = kkt_tangent(problem, stage, data, dd)
+        return jax.jvp(outputs, (stage.z, stage.lam, data, extra), (dz, dlam, dd, dextra))[1]
+
+    return jax.vmap(along, out_axes=-1)(jnp.eye(flat.size, dtype=flat.dtype))
+
+
+def with_jacobians(values, jacobians, data, extra):
+    """``values`` (the outputs at the concrete equilibrium), as a differentiable function of
+    ``(data, extra)`` (traced by the caller's ``jax.grad``, ``jax.jvp`` or ``jax.jacfwd``) whose
+    derivative is ``jacobians`` (``output_jacobians``)."""
+
+    @jax.custom_jvp
+    def outputs(data, extra):
+        return values
+
+    @outputs.defjvp
+    def outputs_jvp(primals, tangents):
+        t = ravel_pytree(tangents)[0]
+        return values, jax.tree_util.tree_map(lambda J: J @ t, jacobians)
+
+    return outputs(data, extra)

@@ -51,6 +51,30 @@ def is_traced(*trees) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
+def concrete_values(tree):
+    """``tree`` with every tracer replaced by the value it carries, or None where a leaf has no
+    value (inside ``jax.jit`` or ``jax.vmap``).  Under an eager ``jax.grad``, ``jax.jvp`` or
+    ``jax.jacfwd`` the tracers carry their primal values: a solve there is planned and run on
+    the values like a concrete one, and its derivatives are attached afterwards
+    (``_solve.attach_derivatives``)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    out = []
+    for x in leaves:
+        if isinstance(x, jax.core.Tracer):
+            x = _to_concrete_value(x)
+            if x is None:
+                return None
+        out.append(x)
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+try:  # (jax's own reading of a tracer's value; private, so guarded: without it, every tracer is abstract)
+    from jax._src.core import to_concrete_value as _to_concrete_value
+except ImportError:  # pragma: no cover
+    def _to_concrete_value(x):
+        return None
+
+
 def make_formulation(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS):
     """The discrete problem of a model's formulation (cached per settings); ``loaded``: the end
     clamp under load control (``Scene(end_force=...)``), ``loads``: the loads along the strip and
@@ -84,8 +108,17 @@ class Plan:
         evaluate them again.
       may_start_exactly: the problem and solver admit exact warm starts (then the default start
         passes placeholders of the same shapes, so that both run one compiled program).
-      traced: the scene, init or tolerance are traced (inside a user's jit, vmap or grad).
+      traced: the scene, init or tolerance are traced (inside a user's jit or vmap, or under a
+        grad whose values are not known).
       model_reason: why the model was chosen (``choose_model``).
+      attach: the scene, init or tolerance are tracers whose values are known (an eager
+        ``jax.grad``, ``jax.jvp`` or ``jax.jacfwd``): the plan is that of the values, ``run``
+        solves the values with the programs of a concrete solve and attaches the implicit
+        derivatives to the answer (``_solve.attach_derivatives``).
+      attach_full: with ``attach``, for the planar reduction chosen by default, the full model
+        whose KKT system gives the derivatives (a derivative may leave the plane); None where the
+        solve's own problem gives them (a model given, or point moments, which only the
+        reduction has).
     """
 
     problem: object
@@ -98,6 +131,8 @@ class Plan:
     traced: bool
     may_start_exactly: bool = False
     model_reason: str | None = None
+    attach: bool = False
+    attach_full: object = None
 
 
 def check_method(method, constraints, stationary, penalty=None, ipopt_options=None) -> str:
@@ -258,6 +293,17 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
     error estimate (``_resolution.py``; ``solve(..., accuracy=None)`` leaves it out)."""
     constraints = check_method(method, constraints, stationary, penalty, ipopt_options)
     traced = is_traced(scene, init, tol)
+    if traced and method != "ipopt":
+        values = concrete_values((scene, init, tol))
+        if values is not None:  # (an eager jax.grad or jvp: the plan of the values, derivatives attached)
+            p = plan(values[0], method, values[1], model=model, discretisation=discretisation, constraints=constraints,
+                     stationary=stationary, penalty=penalty, ipopt_options=ipopt_options, tol=values[2],
+                     estimate=estimate)
+            full = None
+            if model is None and p.problem.formulation == "planar" and not p.problem.loads.moments:
+                full = make_formulation(p.problem.disc, Model(width_term=p.problem.model.width_term,
+                                                              clamp_ruling="free"), p.problem.loaded, p.problem.loads)
+            return dataclasses.replace(p, attach=True, attach_full=full)
     planar = not traced and is_planar(scene)  # host-side: decides the model before any dispatch
     # (A warm start keeps init's discretisation unless another is given: then init's fields are
     # interpolated onto it.)

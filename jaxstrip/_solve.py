@@ -16,11 +16,11 @@ import numpy as np
 
 from ._adaptive import solve_adaptive
 from ._clips import solve_spans
-from ._compile import jit as _jit, jit_chain as _jit_chain
+from ._compile import jit as _jit, jit_chain as _jit_chain, outside_transformations
 from ._diagnostics import EDGE_MARGIN, closure_tolerance, hessian_stats, hessian_stats_compiled
-from ._implicit import _zero_tangent, equilibrium, kkt_tangent
+from ._implicit import equilibrium, output_jacobians, with_jacobians
 from ._ipopt import solve_ipopt, uniform_start
-from ._plan import Plan, check_method, fallback_model, is_traced, make_formulation, plan, refinement
+from ._plan import Plan, check_method, concrete_values, fallback_model, is_traced, make_formulation, plan, refinement
 from ._planar import planar_equilibrium
 from ._problem import scene_data
 from ._resolution import DEFAULT_ACCURACY, error_estimate, refined, transfer
@@ -53,19 +53,12 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     diag = problem.diagnostics(sg(z), sg(data))
     if with_hessian:
         diag.update(hessian_stats(problem, H, C))
-    energy = problem.energy(z, data)
-    # Total potential (the minimised functional): the energy, less the end force's work under
-    # load control, F . (gamma(L) - start.position).
-    load = problem.load_potential(z, data)
+    energy, load, ((f0, m0), (f1, m1)) = _mechanics(problem, z, lam, mu, data)
     ok = (result == 0)
     result = jnp.where(ok & ~(diag["regularity_margin"] > 0), int(RESULTS.regularity_violated), result)
     result = jnp.where((result == 0) & ~jnp.isfinite(energy), int(RESULTS.nonfinite), result)
     if "end_pose_error" in diag:
         result = jnp.where((result == 0) & ~(diag["end_pose_error"] <= closure_tol), int(RESULTS.end_pose_missed), result)
-    (f0, m0), (f1, m1) = _reactions(problem, z, data, lam, mu)
-    scale_e = bending_stiffness / length
-    reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
-                          Reaction(f1 * scale_e / length, m1 * scale_e))
     keys = ("developability", "geodesic_curvature", "stretch", "speed_deviation", "clamp_closure")
     worst = jnp.max(jnp.stack([diag[k] for k in keys if k in diag]))
     isometry = jnp.max(jnp.stack([diag[k] for k in ("developability", "geodesic_curvature", "stretch",
@@ -83,9 +76,26 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     result = jnp.where((result != 0) & (diag["regularity_margin"] < EDGE_MARGIN), int(RESULTS.edge_of_regression),
                        result)
     diag.update(est, isometry_residual=isometry, accuracy=jnp.asarray(accuracy if estimate else jnp.inf, float))
+    control, energy, reactions, potential = _in_units(problem, z, data, energy, load, ((f0, m0), (f1, m1)),
+                                                      bending_stiffness, length)
     diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst,
-                potential=(energy + load) * scale_e)
-    return (problem.expand(z, data), lam, mu, result, energy * scale_e, reactions, diag, sg(H), sg(C))
+                potential=potential)
+    return (control, lam, mu, result, energy, reactions, diag, sg(H), sg(C))
+
+
+def _mechanics(problem, z, lam, mu, data):
+    """Energy, the loads' potential (the total potential, the minimised functional, is their sum)
+    and the clamp reactions ((f0, m0), (f1, m1)) of an equilibrium, dimensionless (B / L, B / L^2)."""
+    return problem.energy(z, data), problem.load_potential(z, data), _reactions(problem, z, data, lam, mu)
+
+
+def _in_units(problem, z, data, energy, load, forces, bending_stiffness, length):
+    """The outputs of a solve in the scene's units: control values, energy, reactions, potential."""
+    (f0, m0), (f1, m1) = forces
+    scale_e = bending_stiffness / length
+    reactions = Reactions(Reaction(f0 * scale_e / length, m0 * scale_e),
+                          Reaction(f1 * scale_e / length, m1 * scale_e))
+    return problem.expand(z, data), energy * scale_e, reactions, (energy + load) * scale_e
 
 
 @functools.lru_cache(maxsize=None)
@@ -124,29 +134,7 @@ def _compiled(problem, opts: SolverOptions):
         C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
         hessian_stats_compiled(problem, False).lower(H, C).compile()
 
-    def differentiable(program):
-        """The loop program with the implicit function theorem's derivative rule outside it
-        (``_implicit.kkt_tangent``), so that under an eager ``jax.grad`` its primal pass runs the
-        program compiled for the solve instead of tracing and compiling its derivative."""
-
-        @jax.custom_jvp
-        def run_loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
-            return program(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start)
-
-        @run_loop.defjvp
-        def run_loop_jvp(primals, tangents):
-            out = run_loop(*primals)
-            z, lam, mu, result, H, C, steps, stages = out
-            data, ddata = primals[3], tangents[3]
-            stage = Stage(z=z, lam=lam, mu=mu, result=result, steps=steps, hessian=H, factor=(), jacobian=C)
-            # (One program, not an eager op-by-op evaluation of the tangent and its transpose.)
-            dz, dlam = jax.jit(functools.partial(kkt_tangent, problem))(stage, data, ddata)
-            zero = jax.tree_util.tree_map(_zero_tangent, out)
-            return out, (dz, dlam, *zero[2:])
-
-        return run_loop
-
-    return _jit_chain(loop, finish, hessian_stats_program, differentiable)
+    return _jit_chain(loop, finish, hessian_stats_program)
 
 
 @functools.lru_cache(maxsize=None)
@@ -384,12 +372,86 @@ def _run_general(p: Plan, scene, init, tol, accuracy):
                     H, C, HS)
 
 
+def _outputs(problem, z, lam, mu, data, bending_stiffness, length):
+    """The differentiable outputs of an equilibrium (z, lam) of ``problem``: control values,
+    energy, clamp reactions and total potential in the scene's units."""
+    return _in_units(problem, z, data, *_mechanics(problem, z, lam, mu, data), bending_stiffness, length)
+
+
+@functools.lru_cache(maxsize=None)
+def _jacobians_program(problem, full=None):
+    """Jitted: the Jacobians of an equilibrium's outputs (``_outputs``, with the multipliers)
+    in the scene data, the bending stiffness and the length (``_implicit.output_jacobians``).
+
+    ``full``: for an equilibrium of the planar reduction, the full model whose KKT system gives
+    the derivatives instead: a planar equilibrium is a state of the full model with d0 = 0, and a
+    derivative may leave the plane (the reduction sees only the in-plane part of the scene).  Its
+    multipliers there: the least-squares solution of grad Xi + C^T M lam = 0 (the six end
+    conditions' for the reduction's three); mu = 0 (the Hessian of the Lagrangian itself)."""
+
+    def jacobians(z, lam, mu, result, H, C, data, extra):
+        target = problem
+        if full is not None:
+            target = full
+            z = full.compress((z, jnp.zeros_like(z)), data)
+            C = jax.jacfwd(lambda z: full.constraints(z, data))(z)
+            g = jax.grad(lambda z: full.objective_and_constraints(z, data, jnp.zeros(C.shape[0]), 0.0)[0])(z)
+            m = jnp.asarray(full.constraint_weights())
+            lam = jnp.linalg.lstsq((C * m[:, None]).T, -g)[0]
+            mu = jnp.zeros_like(jnp.asarray(mu, float))
+            H, C = full.hessian_and_jacobian(z, data, lam, mu)
+        stage = Stage(z=z, lam=lam, mu=mu, result=result, steps=jnp.asarray(0), hessian=H, factor=(), jacobian=C)
+
+        def outputs(z, lam, data, extra):
+            return (*_outputs(target, z, lam, mu, data, *extra), lam)
+
+        return output_jacobians(target, stage, data, extra, outputs)
+
+    return _jit(jacobians)
+
+
+def attach_derivatives(sol: Solution, scene: Scene, full=None) -> Solution:
+    """``sol``, solved on the values of a scene whose leaves are tracers with known values (an
+    eager ``jax.grad``, ``jax.jvp`` or ``jax.jacfwd``), with the implicit function theorem's
+    derivatives in ``scene`` attached to its control values, energy, reactions, total potential
+    and multipliers (``_jacobians_program``; the diagnostics carry none).  ``full``: the full
+    model that differentiates an equilibrium of the planar reduction (then the multipliers, the
+    reduction's, carry no derivative).
+
+    Why not trace the solve: the programs compiled for the concrete solve then serve the
+    derivative unchanged, and the derivative costs one small program of forward derivatives
+    instead of the whole solve's derivative, transposed, compiled anew."""
+    problem = sol.meta.problem
+    data = _scene_data(scene)  # (traced: the derivatives' path from the scene)
+    extra = (jnp.asarray(scene.strip.bending_stiffness, float), jnp.asarray(scene.strip.length, float))
+    values = jax.tree_util.tree_map(jax.lax.stop_gradient, (data, extra))
+    z = problem.compress(sol.control, values[0])
+    J = _jacobians_program(problem, full)(z, sol.multipliers, sol.penalty, sol.result, sol.hessian,
+                                          sol.constraint_jacobian, *values)
+    primal = (sol.control, sol.energy, sol.reactions, sol.diagnostics["potential"],
+              sol.multipliers if full is None else None)
+    if full is not None:
+        J = (*J[:4], None)
+    control, energy, reactions, potential, lam = with_jacobians(primal, J, data, extra)
+    lam = sol.multipliers if full is not None else lam
+    return dataclasses.replace(sol, scene=scene, control=control, energy=energy, reactions=reactions,
+                               multipliers=lam,
+                               diagnostics=dict(sol.diagnostics, potential=potential))
+
+
 def run(p: Plan, scene: Scene, init: Solution | None = None, tol=1e-10, *, accuracy=DEFAULT_ACCURACY, penalty=None,
         ipopt_options=None, throw: bool = True) -> Solution:
     """Execute a plan (``_plan.plan``) on a scene: the driver it names, from the start it names.
     The planar driver returns only what it finds converged and stable; the rest (folds, saddles,
     failures) goes to the general driver on the same problem, so that those cases behave exactly
-    as there."""
+    as there.  A plan with ``attach`` runs on the values of its traced scene and attaches the
+    derivatives (``attach_derivatives``)."""
+    if p.attach:
+        scene_v, init_v, tol_v, accuracy_v = concrete_values((scene, init, tol, accuracy))
+        with outside_transformations():
+            sol = run(dataclasses.replace(p, attach=False), scene_v, init_v, tol_v, accuracy=accuracy_v,
+                      penalty=penalty, ipopt_options=ipopt_options, throw=throw)
+        return attach_derivatives(sol, scene, p.attach_full if sol.meta.problem.formulation == "planar" else None)
     if p.driver == "ipopt":
         return _run_ipopt(p, scene, init, tol, accuracy, penalty, ipopt_options, throw)
     sol = None

@@ -32,7 +32,6 @@ from scipy.special import ellipe, ellipk
 import jaxstrip as js
 from jaxstrip import examples
 
-from conftest import jit
 
 
 STRIP = examples.planar().strip  # L = 1, b = 0.1
@@ -279,8 +278,8 @@ def test_derivative_in_the_force():
         scene = js.Scene(STRIP, START, END, end_force=jnp.stack([-P, 0.0, 0.0]))
         return js.solve(scene, model=js.Model(formulation="planar")).diagnostics["potential"]
 
-    # (One jitted program, conftest.jit: op by op the solve's jvp took longer.)
-    value, slope = jit(lambda P: jax.jvp(potential, (P,), (jnp.asarray(1.0),)))(jnp.asarray(ratio * P_CR))
+    # (Outside jit: the solve runs on the force's value and its derivative is attached.)
+    value, slope = jax.jvp(potential, (jnp.asarray(ratio * P_CR),), (jnp.asarray(1.0),))
     ref = closed_form(ratio * P_CR)
     assert abs(float(value) / (ref["energy"] + ratio * P_CR * ref["chord"]) - 1) < 1e-6
     assert abs(float(slope) / ref["chord"] - 1) < 1e-6

@@ -46,9 +46,11 @@ def outputs(theta, base, init):
     return observables(js.solve(scene_of(base, theta), init=init, discretisation=init.meta.problem.disc))
 
 
-# (Jitted with the package's compiler options, conftest.jit: these programs hold a whole solve.)
-jacobian = jit(jax.jacfwd(outputs))
-# Reverse mode, batched: the energy's gradient for a batch of scenes.
+# Forward mode outside jit: the solve runs on the values with its own compiled programs and the
+# implicit derivatives are attached as matrices (``_solve.attach_derivatives``).
+jacobian = jax.jacfwd(outputs)
+# Reverse mode, batched and jitted (the traced solve, differentiated by the custom_jvp rule inside
+# it; jitted with the package's compiler options, conftest.jit: this program holds a whole solve).
 energy_gradients = jit(jax.vmap(jax.grad(lambda th, b, i: js.solve(scene_of(b, th), init=i,
                                                                    discretisation=i.meta.problem.disc).energy),
                                 in_axes=(0, None, None)))
@@ -58,14 +60,28 @@ def _as_arrays(scene):
     return jax.tree_util.tree_map(jnp.asarray, scene)
 
 
-# The planar example (a planar solution warm-starting the full model under jacfwd: its own
-# compilations, about two minutes) and the curved band (the same derivative rules as the spatial
-# example, with the reference curvature; about a minute) in the slow set.
+# The planar example (its differences across the plane are full-model solves: their own
+# compilations) and the curved band (the same derivative rules as the spatial example, with the
+# reference curvature) in the slow set.
 @pytest.fixture(scope="module", params=[pytest.param("planar", marks=pytest.mark.slow), "spatial",
                                                 pytest.param("curved", marks=pytest.mark.slow)])
 def solved(request):
     base = _as_arrays(examples.EXAMPLES[request.param]())
     return request.param, base, js.solve(base, discretisation=examples.EXAMPLE_DISCRETISATION[request.param])
+
+
+def _programs(sol):
+    """How many programs the solves of ``sol``'s problem have compiled: the general driver's for
+    the options of a default and of a warm start (``_plan.plan``), and the planar driver's."""
+    from jaxstrip import _solve
+    from jaxstrip._plan import plan
+    from jaxstrip._solver import SolverOptions
+
+    problem = sol.meta.problem
+    opts = {plan(sol.scene, discretisation=problem.disc, model=problem.model).opts,
+            plan(sol.scene, init=sol).opts}
+    return (sum(_solve._compiled(problem, o)._cache_size() for o in opts)
+            + sum(_solve._compiled_planar(problem, SolverOptions(), cold)._cache_size() for cold in (True, False)))
 
 
 def _central_differences(base, sol, h):
@@ -92,8 +108,11 @@ def test_jacobian_matches_central_differences(solved):
     solves (Richardson-extrapolated, h = 1e-5) to 1e-6 relative to each output's largest
     derivative."""
     name, base, sol = solved
+    before = _programs(sol)
     J = np.asarray(jacobian(jnp.zeros(N_THETA), base, sol))
     assert np.all(np.isfinite(J))
+    if name != "planar":  # (the solve's own programs serve the derivative; the planar warm start has its own)
+        assert before > 0 and _programs(sol) == before
     fd = _central_differences(base, sol, 1e-5)
     scale = np.abs(fd).max(axis=1, keepdims=True)
     err = np.abs(J - fd) / scale
@@ -121,9 +140,10 @@ def test_energy_derivative_is_the_reaction(solved):
 
 
 def test_reverse_mode_batched_equals_forward():
-    """jax.grad under jax.vmap and jax.jit equals the forward-mode row, member by member.  (Reverse
-    mode transposes the same linear rule whose forward mode the central differences check on
-    all three examples; one example here, as each example costs a compilation of about a minute.)"""
+    """jax.grad under jax.vmap and jax.jit (the traced solve and the implicit rule inside it)
+    equals the forward-mode row outside jit (the solve's values with attached derivatives, which
+    the central differences check), member by member.  (One example: each costs a compilation
+    of about a minute.)"""
     base = _as_arrays(examples.spatial())
     sol = js.solve(base)
     thetas = jnp.zeros((2, N_THETA)).at[1, 12].set(-0.05).at[1, 0].set(-0.002)
@@ -182,3 +202,32 @@ def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     # the implicit function theorem does not apply to it.
     dz, _ = tangent(problem, stage._replace(hessian=H, result=jnp.asarray(3)), data, ddata)
     assert np.all(np.isnan(np.asarray(dz)))
+
+
+def test_eager_derivatives_of_a_planar_scene_leave_the_plane(planar_solution):
+    """A planar scene under an eager derivative is solved by the planar reduction's own program
+    (none compiled anew; the value is the concrete solve's), and differentiated with the full model's KKT system at that
+    equilibrium: a move of the end clamp across the plane moves the midpoint across it, which the
+    reduction alone cannot say.  Against central differences of converged solves (those across
+    the plane are full-model solves) to 1e-6 of each output's largest derivative."""
+    base = _as_arrays(planar_solution.scene)
+    sol = planar_solution
+    assert sol.stats["formulation"] == "planar"
+    directions = [0, 1, 3, 12]  # end x, end y (across the plane), end rotation about x, width
+    basis = jnp.eye(N_THETA)[:, directions]
+    f = lambda a, **kw: observables(js.solve(scene_of(base, basis @ a), init=sol, **kw))  # noqa: E731
+    value = np.asarray(f(jnp.zeros(len(directions))))  # (the warm start's program, as in any warm solve)
+    before = _programs(sol)
+    J = np.asarray(jax.jacfwd(f)(jnp.zeros(len(directions))))
+    assert before > 0 and _programs(sol) == before
+    np.testing.assert_array_equal(np.asarray(jax.jvp(f, (jnp.zeros(4),), (jnp.ones(4),))[0]), value)
+    # (Across the plane the developable model twists at the example's inflection points, where it
+    # has no regular solution: its error estimate stays near 1e-2 under refinement, so the
+    # differences skip it; the derivative at the planar equilibrium itself is regular.)
+    h = 1e-5
+    fd = np.stack([(np.asarray(f(h * e, accuracy=None)) - np.asarray(f(-h * e, accuracy=None))) / (2 * h)
+                   for e in np.eye(len(directions))], axis=1)
+    scale = np.abs(fd).max(axis=1, keepdims=True)
+    assert np.max(np.abs(J - fd) / np.maximum(scale, 1e-12)) < 1e-6
+    # The midpoint's y (output 8) moves with the end's y, at first order.
+    assert abs(J[8, 1]) > 0.1 and abs(fd[8, 1]) > 0.1
