@@ -1,7 +1,7 @@
 """First answers: the command line's start-up, and a first solve with and without the persistent
 compilation cache (prints tables; docs/benchmark.md keeps them).
 
-    python experiments/first_run.py [--repeat N]
+    python experiments/first_run.py [--repeat N] [--grad-only]
 
 Every timing is a fresh Python process (wall clock, median of N runs, default 3), so that nothing
 is loaded or compiled beforehand:
@@ -13,11 +13,12 @@ is loaded or compiled beforehand:
    (``js.enable_compilation_cache``), and the energies of both (the same executable, so the same
    numbers).  The cold solve runs once per repeat in its own empty folder.  JAX's debug log gives
    the time its programs spent in tracing, lowering and compilation (or loading from the cache).
-3. The first ``jax.grad`` of the spatial example's energy with respect to the end clamp's position,
-   in a new process after its first solve (no cache): its time against the solve's, the number of
-   XLA compilations it triggers (the solve's own programs are reused; the derivative of the
-   end-of-solve program and the implicit tangent are new), and its agreement with the end clamp's
-   reaction force (the same derivative, by the envelope theorem).
+3. The first ``jax.grad`` of each example's energy with respect to the end clamp's position, in a
+   new process after its first solve (no cache), from the default start and warm-started from the
+   solve (``init=``, as in a design loop): its time against the solve's, the number of XLA
+   compilations it triggers (the solve's own programs are reused; the program of the derivative
+   matrices is new, and a warm start's set-up where the solve had none), and its agreement with the
+   end clamp's reaction force (the same derivative, by the envelope theorem).
 """
 
 from __future__ import annotations
@@ -74,18 +75,22 @@ log = logging.getLogger("jax._src.dispatch")
 log.setLevel(logging.DEBUG)
 log.addHandler(Count())
 log.propagate = False
-scene = examples.spatial()
+name, start = sys.argv[1], sys.argv[2]
+scene = examples.EXAMPLES[name]()
+disc = examples.EXAMPLE_DISCRETISATION[name]
 t = time.perf_counter()
-sol = js.solve(scene)
+sol = js.solve(scene, discretisation=disc)
 float(sol.energy)
 t_solve = time.perf_counter() - t
 before = count[0]
-energy = lambda p: js.solve(js.Scene(scene.strip, scene.start, scene.end.moved(p))).energy
+init = sol if start == "warm" else None
+energy = lambda p: js.solve(js.Scene(scene.strip, scene.start, scene.end.moved(p)), init=init,
+                            discretisation=disc).energy
 t = time.perf_counter()
 g = jax.grad(energy)(jnp.zeros(3)).block_until_ready()
 t_grad = time.perf_counter() - t
 F = sol.reactions.end.force
-print(json.dumps(dict(solve=t_solve, grad=t_grad, compiles=count[0] - before,
+print(json.dumps(dict(solve=t_solve, grad=t_grad, compiles=count[0] - before, formulation=sol.stats["formulation"],
                       mismatch=float(jnp.max(jnp.abs(g - F)) / jnp.max(jnp.abs(F))))))
 """
 
@@ -109,8 +114,12 @@ def wall(cmd, repeat, **kw):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--grad-only", action="store_true", help="only the first-gradient table")
     args = ap.parse_args()
     py, cli = sys.executable, [sys.executable, "-m", "jaxstrip"]
+    if args.grad_only:
+        grad_table(py, args.repeat)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         bad_toml = os.path.join(tmp, "bad.toml")
         with open(bad_toml, "w") as f:
@@ -162,23 +171,35 @@ def main():
                   f"{np.median([r['solve'] for r in recs]):.2f} | " +
                   " | ".join(f"{np.median([r[k] for r in recs]):.2f}" for k in ("tracing", "lowering", "compiling")) + " |")
         spread = (max(energies) - min(energies)) / abs(np.median(energies))
-        grads = []
-        for _ in range(args.repeat):
-            res = subprocess.run([py, "-c", _GRAD], capture_output=True, text=True, env=_env())
-            assert res.returncode == 0, res.stderr
-            grads.append(json.loads(res.stdout.strip().splitlines()[-1]))
         print(f"\nratio cold / cached first solve: "
               f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
               f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
-        print(f"\n## The first jax.grad through a solve in a new process (no cache, median of {args.repeat})\n")
-        print("| first solve [s] | then the first jax.grad of its energy in the end position [s] | ratio | "
-              "XLA compilations during the grad | gradient vs the end reaction force (relative) |")
-        print("|---|---|---|---|---|")
-        ratio = np.median([r["grad"] / r["solve"] for r in grads])
-        print(f"| {np.median([r['solve'] for r in grads]):.2f} | {np.median([r['grad'] for r in grads]):.2f} | "
-              f"{ratio:.2f} | {int(np.median([r['compiles'] for r in grads]))} | "
-              f"{max(r['mismatch'] for r in grads):.1e} |")
+    grad_table(py, args.repeat)
 
+
+def grad_table(py, repeat):
+    print(f"\n## The first jax.grad through a solve in a new process (no cache, median of {repeat})\n")
+    print("| example | formulation | first solve [s] | then the first jax.grad of its energy in the end position, "
+          "from the default start [s] | ratio | from the solve (init=) [s] | ratio | XLA compilations during the grad "
+          "(default / init) | gradient vs the end reaction force (relative) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name in ("planar", "spatial", "curved"):
+        recs = {}
+        for start in ("default", "warm"):
+            recs[start] = []
+            for _ in range(repeat):
+                res = subprocess.run([py, "-c", _GRAD, name, start], capture_output=True, text=True, env=_env())
+                assert res.returncode == 0, res.stderr
+                recs[start].append(json.loads(res.stdout.strip().splitlines()[-1]))
+        solve = np.median([r["solve"] for rs in recs.values() for r in rs])
+        cells = []
+        for start in ("default", "warm"):
+            cells += [f"{np.median([r['grad'] for r in recs[start]]):.2f}",
+                      f"{np.median([r['grad'] / r['solve'] for r in recs[start]]):.2f}"]
+        compiles = " / ".join(str(int(np.median([r["compiles"] for r in recs[s]]))) for s in ("default", "warm"))
+        mismatch = max(r["mismatch"] for rs in recs.values() for r in rs)
+        print(f"| {name} | {recs['default'][0]['formulation']} | {solve:.2f} | " + " | ".join(cells)
+              + f" | {compiles} | {mismatch:.1e} |")
 
 if __name__ == "__main__":
     main()

@@ -84,20 +84,21 @@ def _programs(sol):
             + sum(_solve._compiled_planar(problem, SolverOptions(), cold)._cache_size() for cold in (True, False)))
 
 
-def _central_differences(base, sol, h):
+def _central_differences(base, sol, h, **kw):
     """Richardson-extrapolated central differences (steps 2h and h: error O(h^4)); plain central
     differences at h = 1e-5 carry a truncation error of 1e-6 on the curved band, which is stiff
     in its own plane."""
-    return (4.0 * _plain_central_differences(base, sol, h) - _plain_central_differences(base, sol, 2 * h)) / 3.0
+    return (4.0 * _plain_central_differences(base, sol, h, **kw) - _plain_central_differences(base, sol, 2 * h, **kw)) / 3.0
 
 
-def _plain_central_differences(base, sol, h):
+def _plain_central_differences(base, sol, h, **kw):
     cols = []
     for i in range(N_THETA):
         e = np.zeros(N_THETA)
         e[i] = h
-        plus = js.solve(scene_of(base, jnp.asarray(e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13)
-        minus = js.solve(scene_of(base, jnp.asarray(-e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13)
+        plus = js.solve(scene_of(base, jnp.asarray(e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13, **kw)
+        minus = js.solve(scene_of(base, jnp.asarray(-e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13,
+                         **kw)
         cols.append((np.asarray(observables(plus)) - np.asarray(observables(minus))) / (2 * h))
     return np.stack(cols, axis=1)
 
@@ -113,7 +114,8 @@ def test_jacobian_matches_central_differences(solved):
     assert np.all(np.isfinite(J))
     if name != "planar":  # (the solve's own programs serve the derivative; the planar warm start has its own)
         assert before > 0 and _programs(sol) == before
-    fd = _central_differences(base, sol, 1e-5)
+    # (The planar example's differences across the plane: see the planar test below.)
+    fd = _central_differences(base, sol, 1e-5, **(dict(accuracy=None) if name == "planar" else {}))
     scale = np.abs(fd).max(axis=1, keepdims=True)
     err = np.abs(J - fd) / scale
     worst = np.unravel_index(np.argmax(err), err.shape)
