@@ -116,9 +116,9 @@ class Plan:
         solves the values with the programs of a concrete solve and attaches the implicit
         derivatives to the answer (``_solve.attach_derivatives``).
       attach_full: with ``attach``, for the planar reduction chosen by default, the full model
-        whose KKT system gives the derivatives (a derivative may leave the plane); None where the
-        solve's own problem gives them (a model given, or point moments, which only the
-        reduction has).
+        whose KKT system gives the derivatives (a derivative in a traced clamp pose or load may
+        leave the plane); None where the solve's own problem gives them (a model given, point
+        moments, which only the reduction has, or only strip parameters traced).
     """
 
     problem: object
@@ -285,6 +285,15 @@ def with_kinks(disc: Discretisation, kinks, jumps=()) -> Discretisation:
     return dataclasses.replace(disc, kinks=new_kinks, jumps=new_jumps)
 
 
+def _may_leave_the_plane(scene: Scene) -> bool:
+    """Whether a derivative in the traced leaves of a planar scene may leave its plane: a traced
+    clamp pose, load or reference curvature may; the strip's other fields (length, width,
+    thickness, modulus, Poisson ratio, density) keep the scene planar, so the planar reduction's
+    own derivatives are those of the full model there."""
+    return is_traced(scene.start, scene.end, scene.end_force, scene.distributed_load, scene.gravity,
+                     scene.point_loads, scene.strip.reference_curvature)
+
+
 def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None = None,
          discretisation: Discretisation | None = None, constraints: str | None = None, stationary: bool = False,
          penalty=None, ipopt_options=None, tol=None, estimate: bool = True) -> Plan:
@@ -300,7 +309,8 @@ def plan(scene: Scene, method: str = "newton", init=None, *, model: Model | None
                      stationary=stationary, penalty=penalty, ipopt_options=ipopt_options, tol=values[2],
                      estimate=estimate)
             full = None
-            if model is None and p.problem.formulation == "planar" and not p.problem.loads.moments:
+            if (model is None and p.problem.formulation == "planar" and not p.problem.loads.moments
+                    and _may_leave_the_plane(scene)):
                 full = make_formulation(p.problem.disc, Model(width_term=p.problem.model.width_term,
                                                               clamp_ruling="free"), p.problem.loaded, p.problem.loads)
             return dataclasses.replace(p, attach=True, attach_full=full)

@@ -206,30 +206,55 @@ def test_singular_kkt_point_is_flagged_and_gives_nan(planar_solution):
     assert np.all(np.isnan(np.asarray(dz)))
 
 
-def test_eager_derivatives_of_a_planar_scene_leave_the_plane(planar_solution):
+def test_eager_derivatives_of_a_planar_scene(planar_solution):
     """A planar scene under an eager derivative is solved by the planar reduction's own program
-    (none compiled anew; the value is the concrete solve's), and differentiated with the full model's KKT system at that
-    equilibrium: a move of the end clamp across the plane moves the midpoint across it, which the
-    reduction alone cannot say.  Against central differences of converged solves (those across
-    the plane are full-model solves) to 1e-6 of each output's largest derivative."""
+    (none compiled anew; the value is the concrete solve's).  With a clamp traced, its derivatives
+    come from the full model's KKT system at that equilibrium: in the plane they equal central
+    differences of planar solves (1e-6 of each output's largest derivative); across it the
+    energy and the in-plane reactions do not change at first order (the mirror symmetry) while
+    the midpoint moves with the end.  (Central differences across the plane, full-model solves:
+    the slow planar case of the Jacobian test above.)  With only a strip parameter traced the
+    scene stays planar and the reduction's own KKT system gives the derivative, equal to the full
+    model's to 1e-8."""
+    from jaxstrip._plan import plan
+
     base = _as_arrays(planar_solution.scene)
     sol = planar_solution
     assert sol.stats["formulation"] == "planar"
-    directions = [0, 1, 3, 12]  # end x, end y (across the plane), end rotation about x, width
-    basis = jnp.eye(N_THETA)[:, directions]
-    f = lambda a, **kw: observables(js.solve(scene_of(base, basis @ a), init=sol, **kw))  # noqa: E731
-    value = np.asarray(f(jnp.zeros(len(directions))))  # (the warm start's program, as in any warm solve)
+    plans = []
+
+    def scene_at(a, clamp_traced=True):
+        """a = (end x, end y, end z, relative width change)."""
+        st = base.strip
+        strip = js.Strip(st.length, st.width * (1 + a[3]), st.thickness, st.youngs_modulus, st.poisson_ratio)
+        end = base.end
+        if clamp_traced:
+            end = js.Clamp(end.position + a[:3], end.tangent, end.width_direction)
+        return js.Scene(strip, base.start, end)
+
+    def f(a, clamp_traced=True):
+        scene = scene_at(a, clamp_traced)
+        plans.append(plan(scene, init=sol))
+        return observables(js.solve(scene, init=sol))
+
+    zero = jnp.zeros(4)
+    value = np.asarray(f(zero))  # (the warm start's program, as in any warm solve)
     before = _programs(sol)
-    J = np.asarray(jax.jacfwd(f)(jnp.zeros(len(directions))))
+    J = np.asarray(jax.jacfwd(f)(zero))
+    assert plans[-1].attach and plans[-1].attach_full is not None
     assert before > 0 and _programs(sol) == before
-    np.testing.assert_array_equal(np.asarray(jax.jvp(f, (jnp.zeros(4),), (jnp.ones(4),))[0]), value)
-    # (Across the plane the developable model twists at the example's inflection points, where it
-    # has no regular solution: its error estimate stays near 1e-2 under refinement, so the
-    # differences skip it; the derivative at the planar equilibrium itself is regular.)
+    np.testing.assert_array_equal(np.asarray(jax.jvp(f, (zero,), (jnp.ones(4),))[0]), value)
     h = 1e-5
-    fd = np.stack([(np.asarray(f(h * e, accuracy=None)) - np.asarray(f(-h * e, accuracy=None))) / (2 * h)
-                   for e in np.eye(len(directions))], axis=1)
+    in_plane = [0, 2, 3]
+    fd = np.stack([(np.asarray(f(h * e)) - np.asarray(f(-h * e))) / (2 * h) for e in np.eye(4)[in_plane]], axis=1)
     scale = np.abs(fd).max(axis=1, keepdims=True)
-    assert np.max(np.abs(J - fd) / np.maximum(scale, 1e-12)) < 1e-6
-    # The midpoint's y (output 8) moves with the end's y, at first order.
-    assert abs(J[8, 1]) > 0.1 and abs(fd[8, 1]) > 0.1
+    assert np.max(np.abs(J[:, in_plane] - fd) / np.maximum(scale, 1e-12)) < 1e-6
+    # Across the plane: outputs 0 (energy), 1 and 3 (end force x, z), 5 (start moment y), 7 and 9
+    # (midpoint x, z) are even in y; the midpoint's y (output 8) is odd and moves with the end.
+    even = [0, 1, 3, 5, 7, 9]
+    assert np.max(np.abs(J[even, 1]) / np.maximum(np.abs(J[even]).max(axis=1), 1e-300)) < 1e-8
+    assert abs(J[8, 1]) > 0.1
+    # The width alone: the reduction's derivative.
+    g = float(jax.grad(lambda t: f(jnp.zeros(4).at[3].set(t), clamp_traced=False)[0])(0.0))
+    assert plans[-1].attach and plans[-1].attach_full is None
+    assert abs(g - J[0, 3]) <= 1e-8 * abs(J[0, 3])
