@@ -424,10 +424,11 @@ def attach_derivatives(sol: Solution, scene: Scene, full=None) -> Solution:
     problem = sol.meta.problem
     data = _scene_data(scene)  # (traced: the derivatives' path from the scene)
     extra = (jnp.asarray(scene.strip.bending_stiffness, float), jnp.asarray(scene.strip.length, float))
-    values = jax.tree_util.tree_map(jax.lax.stop_gradient, (data, extra))
-    z = problem.compress(sol.control, values[0])
-    J = _jacobians_program(problem, full)(z, sol.multipliers, sol.penalty, sol.result, sol.hessian,
-                                          sol.constraint_jacobian, *values)
+    values = concrete_values((data, extra))
+    with outside_transformations():  # (concrete: the program runs as outside the caller's grad)
+        z = problem.compress(sol.control, values[0])
+        J = _jacobians_program(problem, full)(z, sol.multipliers, sol.penalty, sol.result, sol.hessian,
+                                              sol.constraint_jacobian, *values)
     primal = (sol.control, sol.energy, sol.reactions, sol.diagnostics["potential"],
               sol.multipliers if full is None else None)
     if full is not None:
