@@ -94,7 +94,7 @@ SHAPE_TOL = 1e-3  # units of L
 # same equilibrium (of order 1 / weight: 1e-4 to 3e-4 at weight 1e6), tight enough that any
 # equilibrium of another shape, which differs by far more, would fail it as well as the shape test.
 ENERGY_TOL = 1e-3
-CODE_LETTER = {1: "M", 2: "N", 3: "K", 4: "R", 5: "L", 6: "C", 7: "I", 8: "E", 9: "G"}
+CODE_LETTER = {1: "M", 2: "N", 3: "K", 4: "R", 5: "L", 6: "C", 7: "I", 8: "E", 9: "G", 10: "U"}
 
 
 def strip(width=WIDTH):
@@ -461,7 +461,7 @@ def chart(data, method, path):
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(f"method: {method}   (failure letters: M iterations, N non-finite, K constraints, "
                  f"R regularity, L line search, C continuation, I IPOPT, E end pose missed, "
-                 f"G edge of regression on the way)", fontsize=10)
+                 f"G edge of regression on the way, U not resolved)", fontsize=10)
     fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     _save(fig, path)
     plt.close(fig)
