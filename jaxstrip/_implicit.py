@@ -13,10 +13,15 @@ solve with the KKT matrix at the solution,
     [ M C  0     ] [ dlam ]  = - [ M d/dd c        ],      H = grad_z^2 Phi,  C = dc/dz,
 
 whatever path of iterates (continuation stages, warm starts) led there: the derivative is that of
-the equilibrium, not of the iterations.  ``equilibrium`` wraps the solver in ``jax.custom_jvp``
-with this rule; reverse mode (``jax.grad``) transposes it, so a gradient costs one extra solve
-with the transposed KKT matrix.  Everything downstream (energy, reactions, sampled shapes) is an
-ordinary differentiable function of (z, lam, d).
+the equilibrium, not of the iterations.  The rule is applied in two ways:
+
+* Inside a user's ``jax.jit`` or ``jax.vmap`` (no values): ``equilibrium`` wraps the traced solver
+  in ``jax.custom_jvp`` with this rule; reverse mode (``jax.grad``) transposes it, so a gradient
+  costs one extra solve with the transposed KKT matrix.  Everything downstream (energy,
+  reactions, sampled shapes) is an ordinary differentiable function of (z, lam, d).
+* Under an eager ``jax.grad`` or ``jax.jvp`` (values known): the solve runs on the values, and
+  ``output_jacobians`` forms the outputs' Jacobians in d as matrices (the tangent along each
+  direction of d), which ``with_jacobians`` attaches (``_solve.attach_derivatives``).
 
 At a singular KKT matrix (a fold or bifurcation of equilibria, or a flat strip where the linearised
 clamp conditions lose rank) the derivative does not exist; the tangent is then NaN on purpose and
