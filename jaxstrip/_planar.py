@@ -452,7 +452,7 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
     continuation driver (``_solver.follow``: same steps, predictor cap and branch check as the
     general driver) and the reduction's closed-form KKT Newton corrector (``_correct``).
 
-    ``exact_start``: (z0, lam0) is an exact equilibrium at ``data0`` (the start arc with its
+    ``exact_start`` (a bool, may be traced): (z0, lam0) is an exact equilibrium at ``data0`` (the start arc with its
     multipliers, ``start_multipliers``), so the first stage, a re-solve at h = 0, is skipped:
     the continuation starts from the Hessian and Jacobian there.
 
@@ -480,12 +480,9 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
     def correct(z, lam, st, d, gtol, ctol):
         return _correct(problem, z, lam, d, gtol, ctol, opts.max_newton)
 
-    n = z0.shape[0]
-    if exact_start:
-        terms0 = problem.kkt_terms(z0, lam0, data0)
-    else:  # not used: the first stage re-solves at h = 0
-        terms0 = (jnp.zeros(n, z0.dtype), jnp.zeros(3, z0.dtype), jnp.zeros((3, n), z0.dtype),
-                  jnp.zeros((n, n), z0.dtype))
+    # (Evaluated either way, a few closed-form products: where the start is not exact the first
+    # stage re-solves at h = 0 and does not read them.  ``exact_start`` may be traced.)
+    terms0 = problem.kkt_terms(z0, lam0, data0)
     stage0 = Root(z0, lam0, *terms0, jnp.asarray(0), jnp.asarray(-1))
     s, steps, stages = follow(problem, opts, Stepper(scenes, tolerances, predict, correct), stage0, exact_start,
                               first_step, data)

@@ -138,18 +138,23 @@ def _compiled(problem, opts: SolverOptions):
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled_planar(problem, opts: SolverOptions, cold: bool):
+def _compiled_planar(problem, opts: SolverOptions):
     """The planar reduction's jitted solve (``planar_equilibrium``), set-up included: from the
-    start state (``cold``) or from a previous Solution's unknowns.  Concrete scenes only (no
-    custom_jvp: traced scenes use the full model)."""
+    start state (``cold`` true; z0, lam0 and data0 are then placeholders of their shapes,
+    ``planar_placeholders``) or from a previous Solution's unknowns.  One program for both, so
+    that the first warm solve (an incremental solve, a derivative from ``init=``) compiles no
+    solve of its own.  Concrete scenes, or their values (``attach_derivatives``)."""
 
-    def run(scene, tol, z0, lam0, data0, first_step, accuracy=DEFAULT_ACCURACY):
+    def run(scene, tol, z0, lam0, data0, first_step, cold, accuracy=DEFAULT_ACCURACY):
         data = scene_data(scene)
-        if cold:
+
+        def start(_):
             control, (p1, t1, e1) = problem.initial_state(data)
-            data0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1)
-            z0 = problem.compress(control, data0)
-            lam0 = problem.start_multipliers(z0)  # an exact equilibrium: no re-solve at h = 0
+            d0 = dataclasses.replace(data, p1=p1, t1=t1, e1=e1)
+            z = problem.compress(control, d0)
+            return z, problem.start_multipliers(z), d0  # an exact equilibrium: no re-solve at h = 0
+
+        z0, lam0, data0 = jax.lax.cond(cold, start, lambda _: (z0, lam0, data0), None)
         tols = default_tolerances(tol, accuracy)
         z, lam, H, C, result, steps, stages = planar_equilibrium(problem, opts, z0, lam0, data0, data, tols, first_step,
                                                                  exact_start=cold)
@@ -250,16 +255,24 @@ def _solve_planar(scene, problem, init, tol, accuracy, estimate, L=None):
     opts = SolverOptions(estimate=estimate)
     t_start = time.perf_counter()
     if init is None:
-        out = _compiled_planar(problem, opts, True)(scene, tol, None, None, None, PLANAR_FIRST_STEP, accuracy)
+        z0, lam0, data0 = planar_placeholders(problem, scene)
+        out = _compiled_planar(problem, opts)(scene, tol, z0, lam0, data0, np.asarray(PLANAR_FIRST_STEP), np.bool_(True),
+                                              accuracy)
     else:
         _, z0, lam0, data0, _ = _warm_start_compiled(problem)(scene, _start_part(init), L, tol, accuracy)  # (concrete)
-        out = _compiled_planar(problem, opts, False)(scene, tol, z0, lam0, data0, 1.0, accuracy)
+        out = _compiled_planar(problem, opts)(scene, tol, z0, lam0, data0, np.asarray(1.0), np.bool_(False), accuracy)
     control, lam, mu, result, energy, reactions, diag, H, C, accept = out
     if not bool(accept):
         return None
     diag = dict(diag, solve_time_s=time.perf_counter() - t_start)
     return Solution(scene, control, lam, mu, result, energy, reactions, diag,
                     _Meta(problem, "newton", "augmented_lagrangian", driver="planar"), H, C)
+
+
+def planar_placeholders(problem, scene):
+    """(z0, lam0, data0) of the shapes a warm start passes to ``_compiled_planar``, for a solve
+    from the start state (which computes its own)."""
+    return (jnp.zeros(problem.n_free), jnp.zeros(problem.n_constraints), _scene_data(scene))
 
 
 def _warm_start_setup(problem, scene, init, L, tol, accuracy):

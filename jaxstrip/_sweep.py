@@ -31,7 +31,7 @@ from ._clips import ClippedSolution
 from ._plan import make_formulation, plan
 from ._scene import Clamp, Discretisation, InvalidSceneError, Model, Scene, Strip
 from ._solution import Solution, _Meta
-from ._solve import PLANAR_FIRST_STEP, _compiled_planar, solve
+from ._solve import PLANAR_FIRST_STEP, _compiled_planar, planar_placeholders, solve
 from ._solver import SolverOptions
 
 __all__ = ["sweep", "SWEEP_FIELDS"]
@@ -148,12 +148,13 @@ def _vmapped_planar(in_axes, disc, sequential=False):
     fields; cached like ``_vmapped``.  Returns the batched ``_finish`` outputs and ``accept``."""
     problem = make_formulation(disc, Model(formulation="planar"))
     opts = SolverOptions()
-    one = _compiled_planar(problem, opts, True)
+    one = _compiled_planar(problem, opts)
 
     def member(scene, tol):
         # (The scene is returned so that every leaf gets the batch axis, as js.solve under vmap
         # does: ``solution[i]`` indexes them all.)
-        return scene, one(scene, tol, None, None, None, PLANAR_FIRST_STEP)
+        z0, lam0, data0 = planar_placeholders(problem, scene)
+        return scene, one(scene, tol, z0, lam0, data0, PLANAR_FIRST_STEP, True)
 
     fn = _batched_program(member, in_axes, sequential)
     _BUILT.append(fn)

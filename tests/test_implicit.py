@@ -81,7 +81,7 @@ def _programs(sol):
     opts = {plan(sol.scene, discretisation=problem.disc, model=problem.model).opts,
             plan(sol.scene, init=sol).opts}
     return (sum(_solve._compiled(problem, o)._cache_size() for o in opts)
-            + sum(_solve._compiled_planar(problem, SolverOptions(), cold)._cache_size() for cold in (True, False)))
+            + _solve._compiled_planar(problem, SolverOptions())._cache_size())
 
 
 def _central_differences(base, sol, h, **kw):
