@@ -51,6 +51,13 @@ def is_traced(*trees) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
+try:  # (jax's own reading of a tracer's value; private, so guarded: without it, every tracer is abstract)
+    from jax._src.core import to_concrete_value as _to_concrete_value
+except ImportError:  # pragma: no cover
+    def _to_concrete_value(x):
+        return None
+
+
 def concrete_values(tree):
     """``tree`` with every tracer replaced by the value it carries, or None where a leaf has no
     value (inside ``jax.jit`` or ``jax.vmap``).  Under an eager ``jax.grad``, ``jax.jvp`` or
@@ -66,13 +73,6 @@ def concrete_values(tree):
                 return None
         out.append(x)
     return jax.tree_util.tree_unflatten(treedef, out)
-
-
-try:  # (jax's own reading of a tracer's value; private, so guarded: without it, every tracer is abstract)
-    from jax._src.core import to_concrete_value as _to_concrete_value
-except ImportError:  # pragma: no cover
-    def _to_concrete_value(x):
-        return None
 
 
 def make_formulation(disc: Discretisation, model: Model, loaded: bool = False, loads: Loads = NO_LOADS):

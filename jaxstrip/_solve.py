@@ -393,8 +393,8 @@ def _outputs(problem, z, lam, mu, data, bending_stiffness, length):
 
 @functools.lru_cache(maxsize=None)
 def _jacobians_program(problem, full=None):
-    """Jitted: the Jacobians of an equilibrium's outputs (``_outputs``, with the multipliers)
-    in the scene data, the bending stiffness and the length (``_implicit.output_jacobians``).
+    """Jitted: the Jacobians of an equilibrium's outputs (``_outputs``, with the multipliers
+    unless ``full``) in the scene data, the bending stiffness and the length (``_implicit.output_jacobians``).
 
     ``full``: for an equilibrium of the planar reduction, the full model whose KKT system gives
     the derivatives instead: a planar equilibrium is a state of the full model with d0 = 0, and a
@@ -416,7 +416,9 @@ def _jacobians_program(problem, full=None):
         stage = Stage(z=z, lam=lam, mu=mu, result=result, steps=jnp.asarray(0), hessian=H, factor=(), jacobian=C)
 
         def outputs(z, lam, data, extra):
-            return (*_outputs(target, z, lam, mu, data, *extra), lam)
+            # (With ``full`` the multipliers are the full model's six, not the Solution's three.)
+            out = _outputs(target, z, lam, mu, data, *extra)
+            return out if full is not None else (*out, lam)
 
         return output_jacobians(target, stage, data, extra, outputs)
 
@@ -442,14 +444,12 @@ def attach_derivatives(sol: Solution, scene: Scene, full=None) -> Solution:
         z = problem.compress(sol.control, values[0])
         J = _jacobians_program(problem, full)(z, sol.multipliers, sol.penalty, sol.result, sol.hessian,
                                               sol.constraint_jacobian, *values)
-    primal = (sol.control, sol.energy, sol.reactions, sol.diagnostics["potential"],
-              sol.multipliers if full is None else None)
-    if full is not None:
-        J = (*J[:4], None)
-    control, energy, reactions, potential, lam = with_jacobians(primal, J, data, extra)
-    lam = sol.multipliers if full is not None else lam
+    primal = (sol.control, sol.energy, sol.reactions, sol.diagnostics["potential"])
+    if full is None:
+        primal = (*primal, sol.multipliers)
+    control, energy, reactions, potential, *lam = with_jacobians(primal, J, data, extra)
     return dataclasses.replace(sol, scene=scene, control=control, energy=energy, reactions=reactions,
-                               multipliers=lam,
+                               multipliers=lam[0] if lam else sol.multipliers,
                                diagnostics=dict(sol.diagnostics, potential=potential))
 
 
