@@ -136,9 +136,9 @@ class DarbouxProblem:
     # and position across the force) and the dead load's potential -f . gamma(1) in the functional.
     loaded: bool = False
     # The loads along the strip and a free end (``_loads.Loads``): the distributed load's
-    # potential -q . int gamma ds in the functional (its derivatives by autodiff through the
-    # integration, at the quadrature points ``load_s`` with weights ``load_w``), and no end
-    # conditions at a free end.
+    # potential -q . int gamma ds in the functional (by quadrature at the points ``load_s`` with
+    # weights ``load_w``; its derivatives from the steps' pieces, ``_load_derivatives``), and no
+    # end conditions at a free end.
     loads: Loads = NO_LOADS
     load_s: np.ndarray | None = None
     load_w: np.ndarray | None = None
@@ -166,7 +166,8 @@ class DarbouxProblem:
     # (O(n) factorisation) for many control values.
     @property
     def supports_structured(self):
-        # (The loads' Hessians are dense: autodiff through the integration.)
+        # (The loads' second variation couples the steps through the suffix sums of their
+        # weights, a coupling that varies along the strip, where SpanHessian's is one matrix.)
         return not (self.loads.distributed or self.loads.tip or self.loads.points)
     # Intrinsic unknowns (kappa_n, d0): isometric by construction, the end clamp's conditions are
     # all the constraints.
@@ -699,12 +700,42 @@ class DarbouxProblem:
         return gE + g_end + gL, c, HE + Hc + HL + mu * (C.T @ C), C
 
     def _load_derivatives(self, z, data):
-        """Gradient and Hessian of ``distributed_potential`` (autodiff through the integration;
-        zeros without loads along the strip)."""
+        """Gradient and Hessian of ``distributed_potential`` (zeros without loads along the
+        strip): a functional linear in the poses at the load points (``_load_weights``), whose
+        derivatives come from the steps' per-step pieces and prefix sums
+        (``Kinematics.chain_derivatives``), not from autodiff through the integration."""
         if not (self.loads.distributed or self.loads.points):
             N = self.n_free
             return jnp.zeros((N,), z.dtype), jnp.zeros((N, N), z.dtype)
+        nodes, leaves = self._load_weights(data)
+        return self.kinematics.chain_derivatives(self.expand(z), data.kg0, nodes, leaves, self.free_full)
+
+    def autodiff_load_derivatives(self, z, data):
+        """``_load_derivatives`` by plain autodiff through the integration (the reference the
+        structured one is tested against, ``experiments/load_derivatives.py``)."""
         return jax.grad(self.distributed_potential)(z, data), jax.hessian(self.distributed_potential)(z, data)
+
+    def _load_weights(self, data):
+        """``distributed_potential`` as sum_j <A_j, P_j> + sum_k <W_k, P_{m_k} E_k> (the poses in
+        the start clamp's axes, ``Kinematics.chain_derivatives``): the weights pair with the
+        position column only, A_j = -F0^T F_j for a point force at node j and W_k = -w_k F0^T q
+        for the distributed load's quadrature point k."""
+        F0 = frame_matrix(data.t0, data.e0)
+
+        def position_weights(f):  # (m, 3) -> (m, 4, 4), f in the start clamp's axes
+            return jnp.zeros(f.shape[:1] + (4, 4), f.dtype).at[:, :3, 3].set(f)
+
+        nodes = leaves = None
+        if self.loads.points:
+            hits = (np.arange(self.kinematics.n_steps + 1)[:, None] == np.asarray(self.point_nodes)[None, :])
+            nodes = position_weights(-jnp.asarray(hits.astype(float)) @ (data.points @ F0))
+        if self.loads.distributed:
+            m = np.asarray(self.load_step)
+            cols = np.asarray(self.kinematics.step_cols)[m]
+            local = np.take_along_axis(np.asarray(self.load_basis), np.broadcast_to(cols[:, None, :], cols.shape[:1] + (3, cols.shape[1])), axis=2)
+            w = jnp.asarray(self.load_w)
+            leaves = (m, jnp.asarray(self.load_h), local, position_weights(-w[:, None] * (F0.T @ data.q)[None, :]))
+        return nodes, leaves
 
     def _energy_derivatives(self, z, data):
         """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the

@@ -66,6 +66,63 @@ def _se3_matrix(xi):
     return jnp.concatenate([jnp.concatenate([R, p[..., None]], -1), bottom], -2)
 
 
+def _node_values(control, local, cols):
+    """The two fields at the Magnus nodes of a set of steps, r (m, 6) = D y, from the basis
+    values ``local`` (m, 3, q) at the nodes and the steps' span columns ``cols`` (m, q), with
+    D (m, 6, 2q) = diag(local, local) (y: the span's q values of each field)."""
+    k, a = control
+    cols, BL = jnp.asarray(cols), jnp.asarray(local)
+    r = jnp.concatenate([jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols])], axis=1)
+    zero = jnp.zeros_like(BL)
+    D = jnp.concatenate([jnp.concatenate([BL, zero], axis=2), jnp.concatenate([zero, BL], axis=2)], axis=1)
+    return r, D
+
+
+def _body_velocities(om, D):
+    """The steps' matrices T = exp(Omega) (m, 4, 4) and body velocities u = vee(T^-1 dT)
+    (m, 6, 2q) in the span values y (r = D y), from the twists' jets ``om`` (forward mode along
+    the 6 directions of r)."""
+    T = _se3_matrix(om.x)
+    dT = jax.vmap(lambda d: jax.jvp(_se3_matrix, (om.x,), (d,))[1], in_axes=1, out_axes=-1)(om.d)
+    dT = jnp.einsum("nabr,nry->naby", dT, D)
+    Rt = jnp.swapaxes(T[:, :3, :3], 1, 2)
+    Ub = jnp.einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
+    u = jnp.concatenate([jnp.stack([Ub[:, 2, 1], Ub[:, 0, 2], Ub[:, 1, 0]], axis=1), Ub[:, :, 3]], axis=1)
+    return T, u
+
+
+def _pairing_hessian(om, D, W):
+    """Second derivatives (m, 2q, 2q) in the span values y of <W, exp(Omega(r))> (W: (m, 4, 4)):
+
+        DOmega^T (d^2 <W, exp> / dOmega^2) DOmega + (d <W, exp> / dOmega) . d^2 Omega / dr^2,
+
+    mapped through r = D y, the exponential's part in closed form (``exp_pairing_derivatives``)."""
+    gO, HO = exp_pairing_derivatives(om.x, W)
+    hr = jnp.einsum("nak,nkl,nbl->nab", om.d, HO, om.d) + jnp.einsum("nk,nabk->nab", gO, om.dd)
+    return jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
+
+
+def _spatial(P, u):
+    """Body velocities u (m, 6, k) of frames at the poses P (m, 4, 4), in the base axes (the
+    adjoint action: (R w, R v + p x R w))."""
+    R, p = P[:, :3, :3], P[:, :3, 3]
+    w = jnp.einsum("nij,njm->nim", R, u[:, :3])
+    v = jnp.einsum("nij,njm->nim", R, u[:, 3:]) + jnp.cross(p[:, :, None], w, axis=1)
+    return jnp.concatenate([w, v], axis=1)
+
+
+def _rigid_inverse(P):
+    """Inverses of rigid motions P (m, 4, 4): [[R^T, -R^T p], [0, 1]]."""
+    Rt = jnp.swapaxes(P[:, :3, :3], 1, 2)
+    p = -jnp.einsum("nij,nj->ni", Rt, P[:, :3, 3])
+    return jnp.concatenate([jnp.concatenate([Rt, p[:, :, None]], 2), P[:, 3:]], 1)
+
+
+# <M, hat(e_p)> and <M, hat(e_p) hat(e_q)> of a 4 x 4 M: the pairings of the first and second
+# variation of a pose with the weights carried to the base axes.
+_GENERATOR_PRODUCTS = np.einsum("pac,qcb->pqab", _SE3_GENERATORS, _SE3_GENERATORS)
+
+
 class RulingTorsion:
     r"""The geodesic torsion of the fields (a, b) = (kappa_n, d_0): \tau_g = -d_0 \kappa_n
     (developability of the ruling d = d_0 t + e).
@@ -276,12 +333,13 @@ class Kinematics:
         return (rot(R), x[j] + move(p)), (rot(dR), move(dp)), (F, x)
 
     # ------------------------------------------------------------------ end pose derivatives
-    def _step_jets(self, r, kg0):
+    def _step_jets(self, r, kg0, h=None):
         """The steps' Magnus twists (N, 6) with their derivatives (N, 6, 6) and second
         derivatives (N, 6, 6, 6) in r = (kappa_n, b) at the step's three Magnus nodes: the
         nodes' twists (tau_g(kappa_n, b), -kappa_n, kg0, 1, 0, 0) have the first derivatives
         of ``torsion`` and its constant second ones (bilinear in r for the ruling fields), and
-        the Magnus formula on jets carries both derivatives exactly (``_lie.Jet``)."""
+        the Magnus formula on jets carries both derivatives exactly (``_lie.Jet``).  ``h``: the
+        steps' lengths (N,) (default: the integration steps'; partial steps for the loads)."""
         kn, b = r[:, :3], r[:, 3:]
         xi = self._twists_of(kn, b, kg0)  # (N, 3, 6)
         ga, gb = self.torsion.gradient(kn, b)  # (N, 3) each
@@ -299,11 +357,11 @@ class Kinematics:
             dd[3 + i, 3 + i, 0] = hbb
             return Jet(xi[:, i], d, jnp.asarray(dd))
 
-        if not self.graded:
+        if h is None and not self.graded:
             return magnus6(node(0), node(1), node(2), 1.0 / self.n_steps, bracket=jet_bracket)
         # Each Magnus term is linear in h xi (the brackets of h-scaled terms): the step of length
         # h_j from the nodes' jets scaled by h_j, with h = 1.
-        h = jnp.asarray(self.step_h)
+        h = jnp.asarray(self.step_h if h is None else h)
 
         def scaled(jet):
             return Jet(h[:, None] * jet.x, h[:, None, None] * jet.d, h[:, None, None, None] * jet.dd)
@@ -371,20 +429,13 @@ class Kinematics:
         ``step_selection``), the 6 x 6 matrices Q (cross terms) and Sg (psi's curvature in the end
         pose), and the gradient of the end part in the end pose's body velocity, g_twist (6,)
         (with mu)."""
-        k, a = control
-        cols = jnp.asarray(self.step_cols)  # (N, q): the span's control indices
-        BL = jnp.asarray(self.step_local)  # (N, 3, q)
         # Each step depends on y_j only through the two fields at its three nodes, r_j = D_j y_j
         # (D_j = diag(BL_j, BL_j)): per-step derivatives in r (6 directions, not 2 (p + 1)).
-        r = jnp.concatenate([jnp.einsum("nik,nk->ni", BL, k[cols]), jnp.einsum("nik,nk->ni", BL, a[cols])], axis=1)
-        zero = jnp.zeros_like(BL)
-        D = jnp.concatenate([jnp.concatenate([BL, zero], axis=2), jnp.concatenate([zero, BL], axis=2)], axis=1)
+        r, D = _node_values(control, self.step_local, self.step_cols)
         # The steps' twists with their first and second derivatives in r (``_step_jets``), the
         # step matrices, and their derivatives along the twist's (forward mode, 6 directions).
         om = self._step_jets(r, data.kg0)
-        T = _se3_matrix(om.x)
-        dT = jax.vmap(lambda d: jax.jvp(_se3_matrix, (om.x,), (d,))[1], in_axes=1, out_axes=-1)(om.d)
-        dT = jnp.einsum("nabr,nry->naby", dT, D)
+        T, u = _body_velocities(om, D)
         P = prefix_matmul(T)  # T_1 .. T_j
         G = P[-1]
         eye = jnp.eye(4, dtype=T.dtype)[None]
@@ -402,9 +453,6 @@ class Kinematics:
         (c, _), pull = jax.vjp(lambda G: psi(G, data), G)
         W = pull((lam, jnp.ones((), T.dtype)))[0]
         # Body velocities of each step, carried to the end frame.
-        Rt = jnp.swapaxes(T[:, :3, :3], 1, 2)
-        Ub = jnp.einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
-        u = jnp.concatenate([jnp.stack([Ub[:, 2, 1], Ub[:, 0, 2], Ub[:, 1, 0]], axis=1), Ub[:, :, 3]], axis=1)
         Ra, pa = after[:, :3, :3], after[:, :3, 3]
         w_, v_ = u[:, :3], u[:, 3:]  # (N, 3, 2q)
         eta = jnp.concatenate([jnp.einsum("nji,njm->nim", Ra, w_),
@@ -424,9 +472,7 @@ class Kinematics:
         # d^2 <W_j, exp(Omega(r))> / dr^2 = DOmega^T (d^2 <W_j, exp> / dOmega^2) DOmega
         #                                     + (d <W_j, exp> / dOmega) . d^2 Omega / dr^2,
         # the exponential's part in closed form (``exp_pairing_derivatives``).
-        gO, HO = exp_pairing_derivatives(om.x, Wj)
-        hr = jnp.einsum("nak,nkl,nbl->nab", om.d, HO, om.d) + jnp.einsum("nk,nabk->nab", gO, om.dd)
-        hj = jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
+        hj = _pairing_hessian(om, D, Wj)
         Wt = G.T @ W
         Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
         Sg = jnp.einsum("m,mpq->pq", lam, Hc) + Hl
@@ -437,6 +483,76 @@ class Kinematics:
             W2 = pull((lam + mu * c, jnp.ones((), T.dtype)))[0]
             out["g_twist"] = jnp.einsum("ab,pab->p", G.T @ W2, gens)
         return out
+
+
+    def chain_derivatives(self, control, kg0, node_weights, leaves, free_full):
+        r"""Gradient (n_free,) and Hessian (n_free, n_free) in the free unknowns of a functional
+        linear in the poses along the strip,
+
+            V = sum_j <A_j, P_j> + sum_k <W_k, P_{m_k} E_k>,
+
+        P_j = T_0 .. T_{j-1} the pose at integration node j (P_0 = I, in the start clamp's axes),
+        A (N + 1, 4, 4) the weights of the node poses (``node_weights``, or None), and ``leaves``
+        = (m, h, local, W), or None: points inside step m_k (m (K,) static), reached from node
+        m_k by a partial Magnus step E_k of length h_k with the basis values ``local`` (K, 3, q)
+        at its nodes (the span's columns: those of step m_k), with weights W (K, 4, 4).  The
+        loads along the strip are of this form (their potential is -f . gamma at points).
+
+        Without differentiating through the prefix products.  With the spatial velocities
+        zeta_i = Ad(P_{i+1}) u_i of the steps (u_i = vee(T_i^-1 dT_i)) and zeta_k = Ad(G_k) u_k of
+        the partial steps (G_k = P_{m_k} E_k), a pose's variation is dG = (sum_{i in G} hat(zeta_i) dy_i) G,
+        so with M_i = sum of W G^T over the points beyond step i (a suffix sum, in base axes),
+
+            dV  = sum_i <M_i, hat(zeta_i dy_i)> + sum_k <W_k G_k^T, hat(zeta_k dy_k)>,
+            d^2 V = sum_i d^2_{y_i} <Wt_i, T_i> + sum_k d^2_{y_k} <P_{m_k}^T W_k, E_k>
+                    + 2 sum_{i < l} zeta_i^T Q_l zeta_l  (l a step or a partial step beyond i),
+
+        Wt_i = P_i^T M_i P_{i+1}^-T and Q_pq = <M, hat(e_p) hat(e_q)> at the later factor (the
+        product rule on the ordered factors of each pose).  O(N n) work: prefix sums of the
+        scattered zeta_i, as in ``end_derivatives``."""
+        r, D = _node_values(control, self.step_local, self.step_cols)
+        om = self._step_jets(r, kg0)
+        T, u = _body_velocities(om, D)
+        P = prefix_matmul(T)  # P[i] = T_0 .. T_i: the pose at node i + 1
+        eye = jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), (1, 4, 4))
+        nodes = jnp.concatenate([eye, P])  # (N + 1, 4, 4): node poses
+        N = T.shape[0]
+        zeta = _spatial(P, u)  # (N, 6, 2q)
+        # W G^T of the points at each node (N + 1, 4, 4), and the partial steps' pieces.
+        at_node = jnp.zeros((N + 1, 4, 4), T.dtype)
+        if node_weights is not None:
+            at_node = at_node + jnp.einsum("jab,jcb->jac", node_weights, nodes)
+        gy = hy = Z = 0.0
+        if leaves is not None:
+            m, h, local, W = leaves
+            m = np.asarray(m)
+            r_k, D_k = _node_values(control, local, np.asarray(self.step_cols)[m])
+            om_k = self._step_jets(r_k, kg0, h)
+            E, u_k = _body_velocities(om_k, D_k)
+            base = nodes[m]
+            G = jnp.einsum("kab,kbc->kac", base, E)
+            zeta_k = _spatial(G, u_k)
+            WG = jnp.einsum("kab,kcb->kac", W, G)
+            # (Per step: the partial steps inside it, summed by a constant one-hot matrix.)
+            onehot = jnp.asarray((np.arange(N)[:, None] == m[None, :]).astype(float))
+            at_node = at_node + jnp.einsum("jk,kab->jab", jnp.asarray((np.arange(N + 1)[:, None] == m[None, :]).astype(float)), WG)
+            gy = jnp.einsum("jk,kpa,kp->ja", onehot, zeta_k, jnp.einsum("kab,pab->kp", WG, _SE3_GENERATORS))
+            hy = jnp.einsum("jk,kab->jab", onehot, _pairing_hessian(om_k, D_k, jnp.einsum("kba,kbc->kac", base, W)))
+            Z = jnp.einsum("jk,kpq,kqa->jpa", onehot,
+                           jnp.einsum("kab,pqab->kpq", WG, _GENERATOR_PRODUCTS), zeta_k)
+        # M_i: the points beyond step i (at nodes i + 1 .. N), a suffix sum.
+        M = jnp.cumsum(at_node[::-1], axis=0)[::-1][1:]
+        gy = gy + jnp.einsum("npa,np->na", zeta, jnp.einsum("nab,pab->np", M, _SE3_GENERATORS))
+        Wt = jnp.einsum("nba,nbc,ndc->nad", nodes[:-1], M, _rigid_inverse(P))
+        hy = hy + _pairing_hessian(om, D, Wt)
+        Z = Z + jnp.einsum("npq,nqa->npa", jnp.einsum("nab,pqab->npq", M, _GENERATOR_PRODUCTS), zeta)
+        S = jnp.asarray(self.step_selection(free_full))  # (N, 2q, n_free)
+        Js = jnp.einsum("npa,nam->npm", zeta, S)
+        K = jnp.cumsum(Js, axis=0) - Js  # the steps before each step
+        g = jnp.einsum("na,nam->m", gy, S)
+        H = jnp.einsum("nam,nak->mk", S, jnp.einsum("nab,nbk->nak", hy, S))
+        X = jnp.einsum("nca,nak->ck", jnp.einsum("npc,npa->nca", K, Z), S)
+        return g, H + X + X.T
 
 
 def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_basis) -> Kinematics:

@@ -384,3 +384,60 @@ def test_point_force_derivatives_through_the_end_pose_equal_autodiff():
                                    jax.hessian(problem.lagrangian)(z, d, jnp.zeros(0))))(z, data)
     np.testing.assert_allclose(g, g_ad, rtol=0, atol=1e-12 * np.abs(g_ad).max())
     np.testing.assert_allclose(H, H_ad, rtol=0, atol=1e-12 * np.abs(H_ad).max())
+
+
+def _loaded_state(formulation):
+    """A cantilever under a distributed load and two interior point forces, and a state far from
+    equilibrium: a tilted start clamp off the origin, kinks at the forces (steps of unequal
+    length), a reference curvature (kg0 != 0)."""
+    from jaxstrip._darboux import make_darboux_problem
+    from jaxstrip._loads import loads_of
+    from jaxstrip._problem import scene_data
+
+    start = js.Clamp([0.1, 0.2, -0.1], [0.6, 0.0, 0.8], [0.0, 1.0, 0.0])
+    forces = [js.PointLoad(0.37, [6 * B, 15 * B, -30 * B]), js.PointLoad(0.6, [0.0, -15 * B, 9 * B])]
+    scene = js.Scene(dataclasses.replace(STRIP, reference_curvature=0.7), start, None,
+                     distributed_load=[9 * B, -6 * B, -30 * B], point_loads=forces)
+    model = js.Model(formulation=formulation) if formulation == "ribbon" else js.Model()
+    problem = make_darboux_problem(js.Discretisation(16, kinks=(0.37, 0.6)), model, loads=loads_of(scene))
+    data = scene_data(scene)
+    rng = np.random.default_rng(7)
+    z = jnp.asarray(np.concatenate([0.6 + 0.3 * rng.standard_normal(problem.n),
+                                    0.2 * rng.standard_normal(problem.n_free - problem.n)]))
+    assert float(data.kg0) != 0.0
+    return problem, data, z
+
+
+# (The ribbon model's twist map in the slow set: its loads' terms are the same code, and the
+# lateral buckling test above checks its second variation under load.)
+@pytest.mark.parametrize("formulation", ["darboux", pytest.param("ribbon", marks=pytest.mark.slow)])
+def test_load_derivatives_along_the_strip_match_reverse_mode_and_differences(formulation):
+    """The Newton loop's one-pass gradient and Hessian of a cantilever's total potential under a
+    distributed load and interior point forces (the loads' part assembled from the steps' pieces
+    and prefix sums, ``Kinematics.chain_derivatives``) against reverse mode of the objective
+    through the integrator (the gradient, to round-off) and central differences of it (the
+    Hessian, step 1e-4: to 1e-7 of its largest entry), for both torsion maps (the ruling fields
+    and the ribbon model's twist).  (The slow set compares the loads' Hessian with jax.hessian
+    to round-off.)"""
+    problem, data, z = _loaded_state(formulation)
+    g, _, H, _ = jit(lambda z: problem.derivatives(z, data, jnp.zeros(0), 10.0))(z)
+    # (Reverse mode at z and at z -+ 1e-4 e_i: one vmapped program.)
+    n = problem.n_free
+    moves = jnp.concatenate([jnp.zeros((1, n)), 1e-4 * jnp.eye(n), -1e-4 * jnp.eye(n)])
+    grads = jit(jax.vmap(lambda dz: jax.grad(problem.objective)(z + dz, data, jnp.zeros(0), 10.0)))(moves)
+    g_rev, H_fd = grads[0], (grads[1:n + 1] - grads[n + 1:]) / 2e-4
+    _, H_energy = jit(lambda z: problem._energy_derivatives(z, data))(z)
+    assert np.abs(H_fd - H_energy).max() > 0.1 * np.abs(H_fd).max()  # (the loads' part matters)
+    np.testing.assert_allclose(g, g_rev, rtol=0, atol=1e-13 * np.abs(g_rev).max())
+    np.testing.assert_allclose(H, H_fd, rtol=0, atol=1e-7 * np.abs(H_fd).max())
+
+
+@pytest.mark.slow  # (jax.hessian through the integrator: a compile of about half a minute each)
+@pytest.mark.parametrize("formulation", ["darboux", "ribbon"])
+def test_load_hessian_along_the_strip_equals_autodiff(formulation):
+    """The structured Hessian of the loads along the strip equals jax.hessian of their potential
+    through the integrator to round-off (1e-12 of its largest entry)."""
+    problem, data, z = _loaded_state(formulation)
+    _, H = jit(lambda z: problem._load_derivatives(z, data))(z)
+    _, H_ad = jit(lambda z: problem.autodiff_load_derivatives(z, data))(z)
+    np.testing.assert_allclose(H, H_ad, rtol=0, atol=1e-12 * np.abs(H_ad).max())
