@@ -1,7 +1,7 @@
 """First answers: the command line's start-up, and a first solve with and without the persistent
 compilation cache (prints tables; docs/benchmark.md keeps them).
 
-    python experiments/first_run.py [--repeat N] [--grad-only]
+    python experiments/first_run.py [--repeat N] [--grad-only | --no-grad]
 
 Every timing is a fresh Python process (wall clock, median of N runs, default 3), so that nothing
 is loaded or compiled beforehand:
@@ -115,6 +115,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--grad-only", action="store_true", help="only the first-gradient table")
+    ap.add_argument("--no-grad", action="store_true", help="without the first-gradient table")
     args = ap.parse_args()
     py, cli = sys.executable, [sys.executable, "-m", "jaxstrip"]
     if args.grad_only:
@@ -174,7 +175,8 @@ def main():
         print(f"\nratio cold / cached first solve: "
               f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
               f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
-    grad_table(py, args.repeat)
+    if not args.no_grad:
+        grad_table(py, args.repeat)
 
 
 def grad_table(py, repeat):

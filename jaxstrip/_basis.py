@@ -12,7 +12,6 @@ import functools
 
 import jax.numpy as jnp
 import numpy as np
-from scipy.interpolate import BSpline
 
 __all__ = ["Basis", "make_basis", "evaluate_basis", "element_breaks", "subdivide", "gauss_rule"]
 
@@ -175,9 +174,41 @@ class Basis:
 
 
 def _design(knots: np.ndarray, p: int, u: np.ndarray, nu: int) -> np.ndarray:
-    n = len(knots) - p - 1
-    spline = BSpline(knots, np.eye(n), p, extrapolate=True)
-    return spline(u, nu=nu)
+    """The design matrix (len(u), n) of the nu-th derivatives of the n = len(knots) - p - 1
+    B-splines of degree p at the points u.
+
+    Each point is evaluated on the knot interval t_i <= u < t_{i+1} that holds it (right-
+    continuous at interior knots, the last non-empty interval at the end u = t_n, and the first
+    or last polynomial piece beyond the ends), by the Cox-de Boor recursion from N_{i,0} = 1 on
+    that interval, and derivatives by d N_{i,k} = k (N_{i,k-1} / (t_{i+k} - t_i) -
+    N_{i+1,k-1} / (t_{i+k+1} - t_{i+1})) (0 / 0 := 0).  The same values as
+    ``scipy.interpolate.BSpline(knots, I, p, extrapolate=True)(u, nu)`` (tests/test_functional.py),
+    without importing SciPy (about a second) on the way to a first solve."""
+    t = np.asarray(knots, float)
+    u = np.atleast_1d(np.asarray(u, float))
+    n = len(t) - p - 1
+    span = np.clip(np.searchsorted(t, u, side="right") - 1, p, n - 1)
+
+    def ratio(num, den):  # num / den with 0 where den == 0 (repeated knots)
+        safe = np.where(den > 0, den, 1.0)
+        return np.where(den > 0, num / safe, 0.0)
+
+    def basis(k, order):  # (len(u), len(t) - k - 1): order-th derivatives of degree k
+        if order > k:
+            return np.zeros((len(u), len(t) - k - 1))
+        if k == 0:
+            out = np.zeros((len(u), len(t) - 1))
+            out[np.arange(len(u)), span] = 1.0
+            return out
+        prev = basis(k - 1, order - 1 if order else 0)
+        left = t[k:-1] - t[:-k - 1]  # t_{i+k} - t_i, i = 0 .. len(t) - k - 2
+        right = t[k + 1:] - t[1:-k]  # t_{i+k+1} - t_{i+1}
+        if order:
+            return k * (ratio(prev[:, :-1], left) - ratio(prev[:, 1:], right))
+        return (ratio((u[:, None] - t[None, :-k - 1]) * prev[:, :-1], left)
+                + ratio((t[None, k + 1:] - u[:, None]) * prev[:, 1:], right))
+
+    return basis(p, nu)
 
 
 @functools.lru_cache(maxsize=64)

@@ -2,8 +2,10 @@
 
 A jaxstrip solve compiles one XLA program per discretisation and model (seconds on a CPU).  JAX
 can store compiled executables on disk and load them in later processes instead of compiling
-again; the executables are the same, so are the results.  The command line turns this on by
-default; library users call ``enable_compilation_cache()`` once, before their first solve.
+again; the executables are the same, so are the results.  With the cache on, jaxstrip also keeps
+its solve programs there as exported StableHLO (``_compile._ProgramStore``), so that a later
+process does not trace them again either.  The command line turns this on by default; library
+users call ``enable_compilation_cache()`` once, before their first solve.
 """
 
 from __future__ import annotations
@@ -35,14 +37,19 @@ def quiet_xla_log() -> None:
         os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_s: float = 0.5,
+def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_time_s: float = 0.1,
                              quiet: bool = True) -> Path:
     """Turn on JAX's persistent compilation cache for this process and return its folder.
+
+    With it on, a later process reads jaxstrip's solve programs (exported StableHLO, in the
+    folder's ``jaxstrip-programs``) instead of tracing them, and their executables instead of
+    compiling them (``docs/benchmark.md``: the spatial example's first solve in a new process).
 
     Args:
       path: the folder (created if missing); default ``default_cache_dir()``.
       min_compile_time_s: programs that compile faster than this are not stored (JAX's default is
-        1 s; jaxstrip's solves take several, its small helper programs a fraction of a second).
+        1 s; jaxstrip's solves take several, its helper programs 0.1 to 0.4 s each, together
+        about a second of a new process's first solve).
       quiet: also ``quiet_xla_log()`` (only before JAX is imported): without it every cached
         executable logs two spurious error lines on this jaxlib.
 

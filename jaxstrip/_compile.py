@@ -8,6 +8,12 @@ classic emitters compile in about 60% of the time at the same run time
 compile on a 2-core CPU).  The option is passed per program (``jax.jit(compiler_options=...)``),
 never as a global flag, and only on the CPU backend and where this XLA knows it.  Inside a user's
 own ``jax.jit`` the outer program's options apply (jaxstrip's inner jits are inlined).
+
+Where JAX's persistent compilation cache is on (``enable_compilation_cache``, the command line's
+default), the solve's two programs are also kept on disk as exported StableHLO
+(``jax.export``, ``_ProgramStore``): a later process with the same jaxstrip, JAX and settings
+reads them instead of tracing and lowering the solver again (seconds of Python), and XLA's cache
+gives their executables.
 """
 
 from __future__ import annotations
@@ -15,6 +21,11 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import functools
+import hashlib
+import os
+import pickle
+import tempfile
+from pathlib import Path
 
 import jax
 
@@ -100,6 +111,121 @@ def _signature(leaf):
     return shape, leaf.dtype, getattr(leaf, "weak_type", False)
 
 
+class _ProgramStore:
+    """Exported programs (``jax.export``: StableHLO, serialized) in a folder next to JAX's
+    persistent compilation cache, one file per program and input signature.
+
+    Why: a solve's first call in a new process spends most of its time tracing and lowering the
+    solver in Python (about 4 of 6 s for the spatial example with the executables in XLA's cache);
+    an exported program is read in milliseconds, and compiling it finds the executable in XLA's
+    cache.  A file's name hashes everything the program depends on (``_fingerprint``: jaxstrip's
+    sources, the JAX and jaxlib versions, the backend, x64 and the compiler options, the program's
+    key and its input signature), so a change of any of them writes a new file; an unreadable
+    file is ignored and replaced.  Files are written to a temporary name and renamed: never
+    half-written.  The functions are exported flat (leaves in, leaves out, the pytree structures
+    pickled beside them), so that jaxstrip's pytree types need no serialization rules."""
+
+    VERSION = 1
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def _path(self, key) -> Path:
+        digest = hashlib.sha256(repr((self.VERSION, _fingerprint(), key)).encode()).hexdigest()[:40]
+        return self.folder / f"{digest}.jaxstrip-program"
+
+    def load(self, key):
+        """(Exported, output pytree structure), or None when there is no usable file."""
+        try:
+            with open(self._path(key), "rb") as f:
+                version, blob, out_tree = pickle.load(f)
+            if version != self.VERSION:
+                return None
+            return jax.export.deserialize(bytearray(blob)), out_tree
+        except Exception:  # noqa: BLE001  (missing, truncated by a crash, or from another version)
+            return None
+
+    def save(self, key, exported, out_tree) -> None:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            blob = pickle.dumps((self.VERSION, bytes(exported.serialize()), out_tree))
+            fd, tmp = tempfile.mkstemp(dir=self.folder, suffix=".tmp")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(blob)
+                os.replace(tmp, self._path(key))
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+        except Exception:  # noqa: BLE001  (a read-only or full disk: the program still runs)
+            pass
+
+
+def _store():
+    """The program store of JAX's persistent compilation cache folder, or None where that cache
+    is off (or this JAX cannot serialize exported programs)."""
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder or not _can_serialize():
+        return None
+    return _ProgramStore(Path(folder) / "jaxstrip-programs")
+
+
+@functools.lru_cache(maxsize=None)
+def _can_serialize() -> bool:
+    try:  # (jax.export's serialization needs the flatbuffers package)
+        from jax._src.export import serialization  # noqa: F401
+    except Exception:  # noqa: BLE001
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=None)
+def _fingerprint():
+    """What every stored program depends on besides its own key and inputs."""
+    sources = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        sources.update(path.name.encode())
+        sources.update(path.read_bytes())
+    import jaxlib
+
+    return (sources.hexdigest(), jax.__version__, jaxlib.__version__, jax.default_backend(),
+            bool(jax.config.jax_enable_x64), repr(compiler_options()))
+
+
+def _flat_export(jitted, args):
+    """``jitted`` exported for the leaves of ``args`` (its outputs flattened): (Exported, the
+    output pytree structure)."""
+    leaves, tree = jax.tree.flatten(args)
+    box = {}
+
+    def flat(*x):
+        out, box["tree"] = jax.tree.flatten(jitted(*jax.tree.unflatten(tree, x)))
+        return out
+
+    def spec(x):  # (arrays, abstract values, Python scalars)
+        x = x if hasattr(x, "shape") else jax.numpy.asarray(x)
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=getattr(x, "weak_type", False))
+
+    specs = [spec(x) for x in leaves]
+    return jax.export.export(jax.jit(flat))(*specs), box["tree"]
+
+
+class _Exported:
+    """An exported program, lowered for its inputs (``compile`` as for ``jax.stages.Lowered``),
+    called with the original pytrees."""
+
+    def __init__(self, exported, out_tree, args):
+        self.out_tree = out_tree
+        # (Without weak types: a deserialized program's output avals do not keep them, and the
+        # second program's stored signature must be the same in every process.)
+        self.out_info = jax.tree.unflatten(out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exported.out_avals])
+        self._lowered = jax.jit(exported.call, compiler_options=compiler_options()).lower(*jax.tree.leaves(args))
+
+    def compile(self):
+        compiled, tree = self._lowered.compile(), self.out_tree
+        return lambda *args: jax.tree.unflatten(tree, compiled(*jax.tree.leaves(args)))
+
+
 class _Chained:
     """``second(first(*args), *args)`` as two jitted programs, compiled concurrently.
 
@@ -115,9 +241,11 @@ class _Chained:
     ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
     """
 
-    def __init__(self, first, second, meanwhile=None):
+    def __init__(self, first, second, meanwhile=None, key=None):
         self._first = _Jitted(first)
         self._second = _Jitted(second)
+        # What identifies the two programs across processes (``_ProgramStore``); None: not stored.
+        self._key = key
         # Called on this thread after the second program's compile, while the first is still
         # compiling on the worker (for example to compile a program a caller will need next).
         self._meanwhile = meanwhile
@@ -136,15 +264,35 @@ class _Chained:
         return second(first(*args), *args)
 
     def _compile(self, args):
-        lowered = self._first.lower(*args)
+        store = _store() if self._key is not None else None
+        lower = self._lower if store is None else functools.partial(self._lower_stored, store)
+        lowered = lower("first", self._first, args)
         with concurrent.futures.ThreadPoolExecutor(1) as worker:
             # The first compiles on the worker while this thread traces the second (its inputs
             # are the first's outputs, as abstract values) and then compiles it.
             pending = worker.submit(lowered.compile)
-            second = self._second.lower(lowered.out_info, *args).compile()
+            second = lower("second", self._second, (lowered.out_info, *args)).compile()
             if self._meanwhile is not None:
                 self._meanwhile()
             return pending.result(), second
+
+    @staticmethod
+    def _lower(part, program, args):
+        return program.lower(*args)
+
+    def _lower_stored(self, store, part, program, args):
+        """The program exported (read from ``store``, or traced, exported and written there) and
+        lowered for ``args``."""
+        leaves, tree = jax.tree.flatten(args)
+        key = (self._key, part, str(tree), tuple(map(str, map(_signature, leaves))))
+        found = store.load(key)
+        if found is None:
+            try:
+                found = _flat_export(program._inner, args)
+            except Exception:  # noqa: BLE001  (a program jax cannot export: compiled as usual)
+                return program.lower(*args)
+            store.save(key, *found)
+        return _Exported(*found, args)
 
     def lower(self, *args):
         """The first program, lowered (its compile time is the chain's, the second in parallel)."""
@@ -154,7 +302,9 @@ class _Chained:
         return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
 
 
-def jit_chain(first, second, meanwhile=None):
+def jit_chain(first, second, meanwhile=None, key=None):
     """``second(first(*args), *args)`` as two concurrently compiled programs (``_Chained``);
-    ``meanwhile()`` runs while the first still compiles."""
-    return _Chained(first, second, meanwhile)
+    ``meanwhile()`` runs while the first still compiles.  ``key``: a value whose ``repr``
+    identifies the two functions across processes (then they are kept as exported programs
+    where JAX's persistent compilation cache is on, ``_ProgramStore``)."""
+    return _Chained(first, second, meanwhile, key)

@@ -134,7 +134,11 @@ def _compiled(problem, opts: SolverOptions):
         C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
         hessian_stats_compiled(problem, False).lower(H, C).compile()
 
-    return _jit_chain(loop, finish, hessian_stats_program)
+    # (Kept across processes for the package's own formulations: a subclass defined elsewhere
+    # may change what the functions compute under the same settings.)
+    cls = type(problem)
+    key = (("solve", cls.__qualname__, problem.settings, opts) if cls.__module__.startswith("jaxstrip.") else None)
+    return _jit_chain(loop, finish, hessian_stats_program, key)
 
 
 @functools.lru_cache(maxsize=None)

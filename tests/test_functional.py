@@ -1,5 +1,6 @@
-"""The discrete functional: its derivatives against finite differences, the assembled Hessian and
-constraint Jacobian against automatic differentiation, the width term, and the exact helix."""
+"""The discrete functional: the B-spline tables against SciPy, its derivatives against finite
+differences, the assembled Hessian and constraint Jacobian against automatic differentiation, the
+width term, and the exact helix."""
 
 import math
 
@@ -11,7 +12,7 @@ import pytest
 import jaxstrip as js
 from jaxstrip._energy import point_quantities_batched, local_values, wunderlich_V
 from jaxstrip._problem import SceneData, make_problem
-from jaxstrip._basis import make_basis
+from jaxstrip._basis import _design, clamped_uniform_knots, make_basis
 
 from conftest import jit
 
@@ -46,6 +47,22 @@ def assembled(setup):
 def gradient(setup):
     """The objective's gradient, jitted once (conftest.jit) for the tests below."""
     return jit(jax.grad(setup[0].objective))
+
+
+@pytest.mark.parametrize("n,p,grading,kinks,jumps", [(20, 5, 0.0, (), ()), (24, 5, 0.0, (0.37,), ()), (16, 3, 0.4, (), ()),
+                                                   (30, 5, 0.0, (0.3, 0.6), (0.45,)), (12, 7, 0.0, (), ())])
+def test_bspline_tables_equal_scipy(n, p, grading, kinks, jumps):
+    """The basis tables (values and derivatives 1 to 4, Cox-de Boor) equal
+    scipy.interpolate.BSpline's to round-off: on uniform and graded knots, at kinks (multiplicity
+    p) and jumps (p + 1, right-continuous), at the knots themselves and beyond both ends
+    (the end pieces extrapolated)."""
+    from scipy.interpolate import BSpline
+
+    t = clamped_uniform_knots(n, p, grading, kinks, jumps)
+    u = np.concatenate([np.linspace(-0.1, 1.1, 241), t, [0.0, 1.0]])
+    for nu in range(5):
+        ref = BSpline(t, np.eye(len(t) - p - 1), p, extrapolate=True)(u, nu=nu)
+        np.testing.assert_allclose(_design(t, p, u, nu), ref, rtol=0, atol=1e-14 * max(1.0, np.abs(ref).max()))
 
 
 def test_wunderlich_width_term():

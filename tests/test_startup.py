@@ -101,3 +101,39 @@ def test_cli_cache_folder_from_environment(tmp_path, monkeypatch):
     assert "compilation cache folder" in res.stderr and "JAXSTRIP_COMPILATION_CACHE=off" in res.stderr
     res = _python(code, env={"JAXSTRIP_COMPILATION_CACHE": "off"}, cwd=tmp_path)
     assert res.stdout.strip() == "rc 2" and "output directory missing-dir does not exist" in res.stderr
+
+
+def test_solve_programs_are_stored_and_read_back_instead_of_traced(tmp_path, monkeypatch):
+    """Where the persistent compilation cache is on, a keyed pair of programs (``jit_chain(...,
+    key=)``: the solve's loop and end) is exported on its first call, one file per program, and
+    a chain with the same key in a later process reads the files instead of tracing: here a new
+    chain whose Python functions compute something else on purpose returns the stored programs'
+    results.  A file that cannot be read is ignored and replaced; without a key nothing is
+    stored."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxstrip import _compile
+
+    store = _compile._ProgramStore(tmp_path / "programs")
+    monkeypatch.setattr(_compile, "_store", lambda: store)
+
+    def first(x, y):
+        return jnp.sin(x) * y, {"sum": jnp.sum(x), "none": None}
+
+    def second(out, x, y):
+        return out[0] + out[1]["sum"] + y
+
+    x, y = jnp.linspace(0.0, 1.0, 5), jnp.asarray(2.0)
+    expected = np.asarray(jnp.sin(x) * y + jnp.sum(x) + y)
+    np.testing.assert_allclose(_compile.jit_chain(first, second, key=("test", 1))(x, y), expected, rtol=1e-15)
+    files = sorted(store.folder.iterdir())
+    assert len(files) == 2 and all(f.suffix == ".jaxstrip-program" for f in files)
+    other = _compile.jit_chain(lambda x, y: (0 * x, {"sum": 0 * y, "none": None}), lambda out, x, y: out[0], key=("test", 1))
+    np.testing.assert_allclose(other(x, y), expected, rtol=1e-15)  # (read back, not traced)
+    for f in files:
+        f.write_bytes(b"truncated")
+    np.testing.assert_allclose(_compile.jit_chain(first, second, key=("test", 1))(x, y), expected, rtol=1e-15)
+    assert sorted(store.folder.iterdir()) == files and all(f.stat().st_size > 100 for f in files)
+    _compile.jit_chain(first, second)(x, y + 1.0)
+    assert sorted(store.folder.iterdir()) == files
