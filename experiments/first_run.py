@@ -8,7 +8,7 @@ is loaded or compiled beforehand:
 
 1. ``import jaxstrip``, ``import jax``, ``jaxstrip --help``, ``--version`` and rejected command
    lines (argument errors, a missing or malformed scene file, a scene file with a bad value).
-2. The spatial example's first solve in a new process, timed after the imports: with an empty
+2. The spatial and the planar example's first solve in a new process, timed after the imports: with an empty
    cache folder (a cold compile), then again with the folder the first process filled
    (``js.enable_compilation_cache``), and the energies of both (the same executable, so the same
    numbers).  The cold solve runs once per repeat in its own empty folder.  JAX's debug log gives
@@ -39,7 +39,7 @@ t0 = time.perf_counter()
 import jaxstrip as js
 from jaxstrip import examples
 js.enable_compilation_cache(sys.argv[1])
-scene = examples.spatial()
+scene = examples.EXAMPLES[sys.argv[2]]()
 js.Scene  # (loads the package's modules: part of the import time)
 import jax
 # JAX's own timings of each program's tracing, lowering and compilation (or cache load).
@@ -153,30 +153,35 @@ def main():
             msg = res.stderr.strip().splitlines()[-1][:90] if res.stderr.strip() else ""
             print(f"| `{name}` | {t:.2f} | {res.returncode} | {msg.replace('|', '/')} |")
 
-        print(f"\n## First solve of the spatial example in a new process (median of {args.repeat})\n")
-        cold, warm, energies = [], [], []
-        for _ in range(args.repeat):
-            cache = tempfile.mkdtemp(dir=tmp)
-            for bucket in (cold, warm):
-                res = subprocess.run([py, "-c", _SOLVE, cache], capture_output=True, text=True, env=_env())
-                assert res.returncode == 0, res.stderr
-                rec = json.loads(res.stdout.strip().splitlines()[-1])
-                assert rec["converged"]
-                bucket.append(rec)
-                energies.append(rec["energy"])
-        print("| cache | imports [s] | first solve after import [s] | of which tracing [s] | lowering [s] | "
-              "compiling or loading [s] |")
-        print("|---|---|---|---|---|---|")
-        for name, recs in (("empty folder (cold compile)", cold), ("filled by a previous process", warm)):
-            print(f"| {name} | {np.median([r['imports'] for r in recs]):.2f} | "
-                  f"{np.median([r['solve'] for r in recs]):.2f} | " +
-                  " | ".join(f"{np.median([r[k] for r in recs]):.2f}" for k in ("tracing", "lowering", "compiling")) + " |")
-        spread = (max(energies) - min(energies)) / abs(np.median(energies))
-        print(f"\nratio cold / cached first solve: "
-              f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
-              f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
+        for example in ("spatial", "planar"):
+            first_solve_table(py, tmp, example, args.repeat)
     if not args.no_grad:
         grad_table(py, args.repeat)
+
+
+def first_solve_table(py, tmp, example, repeat):
+    print(f"\n## First solve of the {example} example in a new process (median of {repeat})\n")
+    cold, warm, energies = [], [], []
+    for _ in range(repeat):
+        cache = tempfile.mkdtemp(dir=tmp)
+        for bucket in (cold, warm):
+            res = subprocess.run([py, "-c", _SOLVE, cache, example], capture_output=True, text=True, env=_env())
+            assert res.returncode == 0, res.stderr
+            rec = json.loads(res.stdout.strip().splitlines()[-1])
+            assert rec["converged"]
+            bucket.append(rec)
+            energies.append(rec["energy"])
+    print("| cache | imports [s] | first solve after import [s] | of which tracing [s] | lowering [s] | "
+          "compiling or loading [s] |")
+    print("|---|---|---|---|---|---|")
+    for name, recs in (("empty folder (cold compile)", cold), ("filled by a previous process", warm)):
+        print(f"| {name} | {np.median([r['imports'] for r in recs]):.2f} | "
+              f"{np.median([r['solve'] for r in recs]):.2f} | " +
+              " | ".join(f"{np.median([r[k] for r in recs]):.2f}" for k in ("tracing", "lowering", "compiling")) + " |")
+    spread = (max(energies) - min(energies)) / abs(np.median(energies))
+    print(f"\nratio cold / cached first solve: "
+          f"{np.median([r['solve'] for r in cold]) / np.median([r['solve'] for r in warm]):.1f}; "
+          f"energies of all {len(energies)} solves agree to {spread:.1e} relative")
 
 
 def grad_table(py, repeat):

@@ -81,25 +81,43 @@ class _Jitted:
     transformation, without for calls inside one (jax accepts compiler options on top-level
     programs only; inside a user's jit, vmap or grad the outer program decides anyway)."""
 
-    def __init__(self, f, **kwargs):
+    def __init__(self, f, key=None, **kwargs):
         self._top = jax.jit(f, compiler_options=compiler_options(), **kwargs)
         self._inner = jax.jit(f, **kwargs)
+        # What identifies the program across processes (``_ProgramStore``); None: not stored.
+        self._key = key
+        self._stored = {}
         functools.update_wrapper(self, f)
 
     def __call__(self, *args, **kwargs):
-        fn = self._top if _concrete((args, kwargs)) else self._inner
+        concrete = _concrete((args, kwargs))
+        if concrete and self._key is not None and not kwargs:
+            store = _store()
+            if store is not None:
+                return self._call_stored(store, args)
+        fn = self._top if concrete else self._inner
         return fn(*args, **kwargs)
+
+    def _call_stored(self, store, args):
+        leaves, tree = jax.tree.flatten(args)
+        signature = (tree, tuple(_signature(x) for x in leaves))
+        program = self._stored.get(signature)
+        if program is None:
+            program = self._stored[signature] = _lower_stored(store, self._key, "program", self, args).compile()
+        return program(*args)
 
     def lower(self, *args, **kwargs):
         return self._top.lower(*args, **kwargs)
 
     def _cache_size(self):
-        return self._top._cache_size() + self._inner._cache_size()
+        return self._top._cache_size() + self._inner._cache_size() + len(self._stored)
 
 
-def jit(f, **kwargs):
-    """``jax.jit`` with ``compiler_options()`` where jax allows them (``_Jitted``)."""
-    return _Jitted(f, **kwargs)
+def jit(f, key=None, **kwargs):
+    """``jax.jit`` with ``compiler_options()`` where jax allows them (``_Jitted``).  ``key``: a
+    value whose ``repr`` identifies ``f`` across processes (then its concrete calls use programs
+    kept where JAX's persistent compilation cache is on, ``_ProgramStore``)."""
+    return _Jitted(f, key, **kwargs)
 
 
 def _signature(leaf):
@@ -188,8 +206,11 @@ def _fingerprint():
         sources.update(path.read_bytes())
     import jaxlib
 
-    return (sources.hexdigest(), jax.__version__, jaxlib.__version__, jax.default_backend(),
-            bool(jax.config.jax_enable_x64), repr(compiler_options()))
+    # (And the JAX options that change what tracing produces.)
+    options = tuple(str(getattr(jax.config, name, None)) for name in
+                    ("jax_enable_x64", "jax_default_matmul_precision", "jax_numpy_dtype_promotion"))
+    return (sources.hexdigest(), jax.__version__, jaxlib.__version__, jax.default_backend(), options,
+            repr(compiler_options()))
 
 
 def _flat_export(jitted, args):
@@ -224,6 +245,21 @@ class _Exported:
     def compile(self):
         compiled, tree = self._lowered.compile(), self.out_tree
         return lambda *args: jax.tree.unflatten(tree, compiled(*jax.tree.leaves(args)))
+
+
+def _lower_stored(store, key, part, program, args):
+    """``program`` (a ``_Jitted``) exported (read from ``store``, or traced, exported and written
+    there under ``key`` and ``part``, with the input signature) and lowered for ``args``."""
+    leaves, tree = jax.tree.flatten(args)
+    full = (key, part, str(tree), tuple(map(str, map(_signature, leaves))))
+    found = store.load(full)
+    if found is None:
+        try:
+            found = _flat_export(program._inner, args)
+        except Exception:  # noqa: BLE001  (a program jax cannot export: compiled as usual)
+            return program.lower(*args)
+        store.save(full, *found)
+    return _Exported(*found, args)
 
 
 class _Chained:
@@ -265,7 +301,7 @@ class _Chained:
 
     def _compile(self, args):
         store = _store() if self._key is not None else None
-        lower = self._lower if store is None else functools.partial(self._lower_stored, store)
+        lower = self._lower if store is None else functools.partial(_lower_stored, store, self._key)
         lowered = lower("first", self._first, args)
         with concurrent.futures.ThreadPoolExecutor(1) as worker:
             # The first compiles on the worker while this thread traces the second (its inputs
@@ -279,20 +315,6 @@ class _Chained:
     @staticmethod
     def _lower(part, program, args):
         return program.lower(*args)
-
-    def _lower_stored(self, store, part, program, args):
-        """The program exported (read from ``store``, or traced, exported and written there) and
-        lowered for ``args``."""
-        leaves, tree = jax.tree.flatten(args)
-        key = (self._key, part, str(tree), tuple(map(str, map(_signature, leaves))))
-        found = store.load(key)
-        if found is None:
-            try:
-                found = _flat_export(program._inner, args)
-            except Exception:  # noqa: BLE001  (a program jax cannot export: compiled as usual)
-                return program.lower(*args)
-            store.save(key, *found)
-        return _Exported(*found, args)
 
     def lower(self, *args):
         """The first program, lowered (its compile time is the chain's, the second in parallel)."""

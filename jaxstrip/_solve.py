@@ -134,11 +134,15 @@ def _compiled(problem, opts: SolverOptions):
         C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
         hessian_stats_compiled(problem, False).lower(H, C).compile()
 
-    # (Kept across processes for the package's own formulations: a subclass defined elsewhere
-    # may change what the functions compute under the same settings.)
+    return _jit_chain(loop, finish, hessian_stats_program, _program_key("solve", problem, opts))
+
+
+def _program_key(kind, problem, opts):
+    """What identifies a solve program across processes (``_compile._ProgramStore``): for the
+    package's own formulations only (a subclass defined elsewhere may compute something else
+    under the same settings)."""
     cls = type(problem)
-    key = (("solve", cls.__qualname__, problem.settings, opts) if cls.__module__.startswith("jaxstrip.") else None)
-    return _jit_chain(loop, finish, hessian_stats_program, key)
+    return (kind, cls.__qualname__, problem.settings, opts) if cls.__module__.startswith("jaxstrip.") else None
 
 
 @functools.lru_cache(maxsize=None)
@@ -171,7 +175,7 @@ def _compiled_planar(problem, opts: SolverOptions):
         accept = ((out[3] == 0) | (out[3] == int(RESULTS.unresolved))) & out[6]["stable"]
         return (*out, accept)
 
-    return _jit(run)
+    return _jit(run, key=_program_key("planar", problem, opts))
 
 
 @functools.lru_cache(maxsize=None)

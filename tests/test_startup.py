@@ -105,7 +105,8 @@ def test_cli_cache_folder_from_environment(tmp_path, monkeypatch):
 
 def test_solve_programs_are_stored_and_read_back_instead_of_traced(tmp_path, monkeypatch):
     """Where the persistent compilation cache is on, a keyed pair of programs (``jit_chain(...,
-    key=)``: the solve's loop and end) is exported on its first call, one file per program, and
+    key=)``: the solve's loop and end; ``jit(..., key=)``: one program) is exported on its first
+    call, one file per program, and
     a chain with the same key in a later process reads the files instead of tracing: here a new
     chain whose Python functions compute something else on purpose returns the stored programs'
     results.  A file that cannot be read is ignored and replaced; without a key nothing is
@@ -137,3 +138,7 @@ def test_solve_programs_are_stored_and_read_back_instead_of_traced(tmp_path, mon
     assert sorted(store.folder.iterdir()) == files and all(f.stat().st_size > 100 for f in files)
     _compile.jit_chain(first, second)(x, y + 1.0)
     assert sorted(store.folder.iterdir()) == files
+    # A single keyed program (the planar reduction's solve) likewise.
+    np.testing.assert_allclose(_compile.jit(lambda x: jnp.cos(x) ** 2, key=("test", 2))(x), np.cos(x) ** 2, rtol=1e-15)
+    assert len(list(store.folder.iterdir())) == 3
+    np.testing.assert_allclose(_compile.jit(lambda x: x, key=("test", 2))(x), np.cos(x) ** 2, rtol=1e-15)
