@@ -253,12 +253,16 @@ def _lower_stored(store, key, part, program, args):
     leaves, tree = jax.tree.flatten(args)
     full = (key, part, str(tree), tuple(map(str, map(_signature, leaves))))
     found = store.load(full)
-    if found is None:
+    if found is not None:
         try:
-            found = _flat_export(program._inner, args)
-        except Exception:  # noqa: BLE001  (a program jax cannot export: compiled as usual)
-            return program.lower(*args)
-        store.save(full, *found)
+            return _Exported(*found, args)
+        except Exception:  # noqa: BLE001  (a file that reads but does not fit: exported anew)
+            pass
+    try:
+        found = _flat_export(program._inner, args)
+    except Exception:  # noqa: BLE001  (a program jax cannot export: compiled as usual)
+        return program.lower(*args)
+    store.save(full, *found)
     return _Exported(*found, args)
 
 

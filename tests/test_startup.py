@@ -109,8 +109,8 @@ def test_solve_programs_are_stored_and_read_back_instead_of_traced(tmp_path, mon
     call, one file per program, and
     a chain with the same key in a later process reads the files instead of tracing: here a new
     chain whose Python functions compute something else on purpose returns the stored programs'
-    results.  A file that cannot be read is ignored and replaced; without a key nothing is
-    stored."""
+    results.  A file that cannot be read, or holds a program that does not fit, is ignored and
+    replaced; without a key nothing is stored."""
     import jax.numpy as jnp
     import numpy as np
 
@@ -136,6 +136,10 @@ def test_solve_programs_are_stored_and_read_back_instead_of_traced(tmp_path, mon
         f.write_bytes(b"truncated")
     np.testing.assert_allclose(_compile.jit_chain(first, second, key=("test", 1))(x, y), expected, rtol=1e-15)
     assert sorted(store.folder.iterdir()) == files and all(f.stat().st_size > 100 for f in files)
+    # (A readable file that holds another program, which does not fit the inputs: exported anew.)
+    a, b = (f.read_bytes() for f in files)
+    files[0].write_bytes(b), files[1].write_bytes(a)
+    np.testing.assert_allclose(_compile.jit_chain(first, second, key=("test", 1))(x, y), expected, rtol=1e-15)
     _compile.jit_chain(first, second)(x, y + 1.0)
     assert sorted(store.folder.iterdir()) == files
     # A single keyed program (the planar reduction's solve) likewise.
