@@ -3,8 +3,8 @@
 The tests (not the package) turn on JAX's persistent compilation cache, in
 .pytest_cache/jax-compilation-cache: the two pytest-xdist workers, and the CLI subprocesses the
 tests start, each compile the full model's solve, and with the cache the later ones load the
-executable the first one wrote (measured: a cold spatial solve 49 s, 12.5 s from the cache; the
-rest is tracing and lowering).  The executables are the same, so are the numbers.  Set
+executable the first one wrote, and the solve programs jaxstrip exported there instead of tracing
+them (``_compile._ProgramStore``).  The executables are the same, so are the numbers.  Set
 JAX_COMPILATION_CACHE_DIR to use another folder."""
 
 import functools
