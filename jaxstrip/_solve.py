@@ -243,7 +243,7 @@ def _default_start(problem):
                                     moments=jnp.zeros_like(data.moments))
         return problem.compress(control, data0), data0
 
-    return _jit(start)
+    return _jit(start, key=_program_key("start", problem, None))
 
 
 # The planar solver's first continuation step from the start arc (the general driver's is 0.25): a
