@@ -99,8 +99,7 @@ class _Jitted:
         return fn(*args, **kwargs)
 
     def _call_stored(self, store, args):
-        leaves, tree = jax.tree.flatten(args)
-        signature = (tree, tuple(_signature(x) for x in leaves))
+        signature = _input_signature(args)
         program = self._stored.get(signature)
         if program is None:
             program = self._stored[signature] = _lower_stored(store, self._key, "program", self, args).compile()
@@ -118,6 +117,12 @@ def jit(f, key=None, **kwargs):
     value whose ``repr`` identifies ``f`` across processes (then its concrete calls use programs
     kept where JAX's persistent compilation cache is on, ``_ProgramStore``)."""
     return _Jitted(f, key, **kwargs)
+
+
+def _input_signature(args):
+    """(tree structure, leaf signatures) of a call's arguments: what selects its compiled program."""
+    leaves, tree = jax.tree.flatten(args)
+    return tree, tuple(_signature(x) for x in leaves)
 
 
 def _signature(leaf):
@@ -250,8 +255,8 @@ class _Exported:
 def _lower_stored(store, key, part, program, args):
     """``program`` (a ``_Jitted``) exported (read from ``store``, or traced, exported and written
     there under ``key`` and ``part``, with the input signature) and lowered for ``args``."""
-    leaves, tree = jax.tree.flatten(args)
-    full = (key, part, str(tree), tuple(map(str, map(_signature, leaves))))
+    tree, leaves = _input_signature(args)
+    full = (key, part, str(tree), tuple(map(str, leaves)))
     found = store.load(full)
     if found is not None:
         try:
@@ -295,8 +300,7 @@ class _Chained:
     def __call__(self, *args):
         if not _concrete(args):
             return self._second(self._first(*args), *args)
-        leaves, tree = jax.tree.flatten(args)
-        key = (tree, tuple(_signature(x) for x in leaves))
+        key = _input_signature(args)
         programs = self._programs.get(key)
         if programs is None:
             programs = self._programs[key] = self._compile(args)
