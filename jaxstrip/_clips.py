@@ -34,7 +34,7 @@ from ._solver import MESSAGES, RESULTS
 __all__ = ["ClippedSolution", "solve_spans"]
 
 # How the per-span diagnostics combine into the strip's: summed, smallest, largest, all / any.
-_SUM = ("iterations", "continuation_stages", "solve_time_s", "potential", "refined_energy", "model_solves",
+_SUM = ("iterations", "continuation_stages", "homotopy_snaps", "solve_time_s", "potential", "refined_energy", "model_solves",
         "function_evaluations")
 _MIN = ("regularity_margin", "stability_eigenvalue", "hessian_min_eigenvalue")
 _MAX = ("max_constraint_violation", "developability", "geodesic_curvature", "stretch", "speed_deviation",

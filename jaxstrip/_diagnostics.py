@@ -128,6 +128,9 @@ class SolveStats(collections.abc.Mapping):
     Solve:
       iterations, continuation_stages: Newton (or L-BFGS, IPOPT) iterations and continuation
         stages.
+      homotopy_snaps: how often the continuation from the default start passed a fold of its
+        homotopy by snapping to another branch (0: the answer is connected to the start state
+        by the homotopy; a warm start never snaps, it keeps init's branch or fails).
       solve_time_s: wall time of the compiled solve (host side; NaN inside transformations).
       converged, reason: whether the solve reached an equilibrium, and the ``RESULTS`` message.
       method, constraints, formulation, driver: how it was solved (``driver`` "planar",
@@ -170,6 +173,7 @@ class SolveStats(collections.abc.Mapping):
 
     iterations: object = _NAN
     continuation_stages: object = _NAN
+    homotopy_snaps: object = _NAN
     solve_time_s: object = _NAN
     converged: object = None
     reason: object = None

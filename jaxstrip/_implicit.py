@@ -84,7 +84,7 @@ def _zero_tangent(x):
 
 @functools.lru_cache(maxsize=None)
 def equilibrium(problem, opts: SolverOptions):
-    """``f(data, z0, lam0, data0, tols, first_step, start=None) -> (Stage, steps, stages)``: the
+    """``f(data, z0, lam0, data0, tols, first_step, start=None) -> (Stage, steps, stages, snaps)``: the
     solver's final stage, differentiable in ``data`` by the implicit function theorem.  The start
     values (z0, lam0, data0, first_step, ``start``: see ``run_solver``) and the tolerances carry
     no derivative."""
@@ -97,10 +97,10 @@ def equilibrium(problem, opts: SolverOptions):
     def solve_jvp(primals, tangents):
         data = primals[0]
         ddata = tangents[0]
-        stage, steps, stages = solve(*primals)
+        stage, steps, stages, snaps = solve(*primals)
         dz, dlam = kkt_tangent(problem, stage, data, ddata)
         dstage = jax.tree_util.tree_map(_zero_tangent, stage)._replace(z=dz, lam=dlam)
-        return (stage, steps, stages), (dstage, _zero_tangent(steps), _zero_tangent(stages))
+        return (stage, steps, stages, snaps), (dstage, *map(_zero_tangent, (steps, stages, snaps)))
 
     return solve
 

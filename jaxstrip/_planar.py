@@ -484,7 +484,7 @@ def planar_equilibrium(problem: PlanarProblem, opts, z0, lam0, data0, data, tols
     # stage re-solves at h = 0 and does not read them.  ``exact_start`` may be traced.)
     terms0 = problem.kkt_terms(z0, lam0, data0)
     stage0 = Root(z0, lam0, *terms0, jnp.asarray(0), jnp.asarray(-1))
-    s, steps, stages = follow(problem, opts, Stepper(scenes, tolerances, predict, correct), stage0, exact_start,
+    s, steps, stages, _ = follow(problem, opts, Stepper(scenes, tolerances, predict, correct), stage0, exact_start,
                               first_step, data)
     result = s.result
     # One more Newton step at the converged point (quadratic convergence: residual 1e-10 -> 1e-20),

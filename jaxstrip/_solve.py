@@ -33,7 +33,7 @@ from ._solver import RESULTS, SolverOptions, Stage, default_tolerances
 __all__ = ["solve", "run"]
 
 def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stiffness, length, closure_tol,
-            accuracy, with_hessian=True, estimate=True):
+            accuracy, with_hessian=True, estimate=True, snaps=None):
     """Energy, reactions and diagnostics of a solver's end point (shared by every method and
     route, so that one rule decides what is an answer).
     ``closure_tol``: the largest end pose error (``_end_pose_error``) of an equilibrium.
@@ -41,7 +41,8 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
     (``_resolution.error_estimate``) must meet (inf: reported, not required); ``estimate=False``:
     no estimate (NaN) and nothing required of it or of the isometry residuals.
     ``with_hessian=False`` leaves out the Hessian diagnostics (``Solution.stats`` then
-    evaluates them from the returned H and C when first read).
+    evaluates them from the returned H and C when first read).  ``snaps``: how often the
+    continuation snapped past a fold of its homotopy (None: a route without continuation).
 
     The rule: an end point is an answer (result 0) when the solver converged, the strip is
     regular (regularity margin > 0), its energy is finite, its end meets the end clamp
@@ -80,6 +81,8 @@ def _finish(problem, z, lam, mu, result, data, H, C, steps, stages, bending_stif
                                                       bending_stiffness, length)
     diag = dict(diag, iterations=steps, continuation_stages=stages, max_constraint_violation=worst,
                 potential=potential)
+    if snaps is not None:
+        diag["homotopy_snaps"] = snaps
     return (control, lam, mu, result, energy, reactions, diag, sg(H), sg(C))
 
 
@@ -112,17 +115,17 @@ def _compiled(problem, opts: SolverOptions):
     def loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
         # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
         # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
-        stage, steps, stages = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
-        return stage.z, stage.lam, stage.mu, stage.result, stage.hessian, stage.jacobian, steps, stages
+        stage, steps, stages, snaps = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
+        return stage.z, stage.lam, stage.mu, stage.result, stage.hessian, stage.jacobian, steps, stages, snaps
 
     def finish(found, z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
-        z, lam, mu, result, H, C, steps, stages = found
+        z, lam, mu, result, H, C, steps, stages, snaps = found
         # (Without the Hessian diagnostics: three dense eigenproblems and an SVD, about half of
         # this program's run time in an incremental solve, which Solution.stats evaluates from
         # the returned H and C only when they are asked for.  Nothing here depends on them.)
         out = _finish(problem, z, lam, mu, result, data, as_dense(H), C, steps, stages,
                       bending_stiffness, length, closure_tolerance(tols.constraint), tols.accuracy,
-                      with_hessian=False, estimate=opts.estimate)
+                      with_hessian=False, estimate=opts.estimate, snaps=snaps)
         # The structured Hessian too, for a later exact warm start (``_exact_start``).
         return (*out, jax.lax.stop_gradient(H) if opts.structured else None)
 
@@ -170,7 +173,8 @@ def _compiled_planar(problem, opts: SolverOptions):
         mu = tols.mu0
         out = _finish(problem, z, lam, mu, result, data, H + mu * (C.T @ C), C, steps, stages,
                       scene.strip.bending_stiffness, jnp.asarray(scene.strip.length, float),
-                      closure_tolerance(tols.constraint), tols.accuracy, estimate=opts.estimate)
+                      closure_tolerance(tols.constraint), tols.accuracy, estimate=opts.estimate,
+                      snaps=jnp.asarray(0))  # (its continuation never snaps)
         # (An unresolved equilibrium is the general driver's too: the same problem.)
         accept = ((out[3] == 0) | (out[3] == int(RESULTS.unresolved))) & out[6]["stable"]
         return (*out, accept)
@@ -228,6 +232,11 @@ PENALTY_VIOLATION = 0.1
 # frames, the start state's grid of uniform states) would cost more than the planar solve itself.
 _scene_data = jax.jit(scene_data)
 _tolerances = jax.jit(default_tolerances)
+
+# How often a default start's continuation may snap past a fold of its homotopy
+# (``_solver.follow``): the homotopy from the fitted uniform state is an artificial path, and an
+# equilibrium of the scene reached past a fold is as good an answer as one connected to the start.
+HOMOTOPY_SNAPS = 4
 
 
 @functools.lru_cache(maxsize=None)
@@ -373,7 +382,7 @@ def _run_general(p: Plan, scene, init, tol, accuracy):
         z0, data0 = _default_start(problem)(data)
         lam0 = jnp.zeros(problem.n_constraints)
         first_step = opts.first_step
-        tols = _tolerances(tol, accuracy)
+        tols = _tolerances(tol, accuracy, HOMOTOPY_SNAPS)
     else:
         setup = functools.partial(_warm_start_setup, problem) if traced else _warm_start_compiled(problem)
         data, z0, lam0, data0, tols = setup(scene, init if traced else _start_part(init), L, tol, accuracy)

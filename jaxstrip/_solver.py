@@ -151,14 +151,17 @@ class Tolerances(NamedTuple):
     # The requested relative accuracy of the answer (energy and reactions), which the
     # a-posteriori error estimate must meet (``_resolution.py``); inf: not checked.
     accuracy: jax.Array = 1e-6
+    # How often the continuation may snap past a fold of the homotopy (``follow``): a default
+    # start's homotopy is an artificial path, a warm start's follows init's branch (0).
+    snaps: jax.Array = 0
 
 
-def default_tolerances(tol=1e-10, accuracy=1e-6):
+def default_tolerances(tol=1e-10, accuracy=1e-6, snaps=0):
     tol = jnp.asarray(tol, dtype=float)
     return Tolerances(
         gradient=tol, constraint=tol, loose_gradient=jnp.maximum(1e3 * tol, 1e-6),
         loose_constraint=jnp.maximum(1e3 * tol, 1e-6), mu0=jnp.asarray(1e4), mu_max=jnp.asarray(1e12),
-        accuracy=jnp.asarray(accuracy, dtype=float),
+        accuracy=jnp.asarray(accuracy, dtype=float), snaps=jnp.asarray(snaps, dtype=int),
     )
 
 
@@ -799,6 +802,7 @@ class _Cont(NamedTuple):
     steps: jax.Array
     stages: jax.Array
     result: jax.Array
+    snaps: jax.Array
 
 
 class Stepper(NamedTuple):
@@ -816,7 +820,7 @@ class Stepper(NamedTuple):
     correct: object
 
 
-def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, first_step, data):
+def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, first_step, data, snaps=0):
     """The continuation driver: follow the clamp poses along the homotopy h in [0, 1] by
     predictor-corrector stages, from ``stage0`` (an equilibrium at h = 0 where ``started``, else
     re-solved there first) to ``data`` at h = 1.
@@ -826,7 +830,10 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
     accepted only if the corrector converged near the prediction (``shape_distance`` at most
     ``max_correction``): a corrector that travels far has jumped to another branch of equilibria
     (or a fold), and the step is halved.  Accepted steps double, up to ``max_step``; a step below
-    ``min_step`` gives up.  Returns (final stage with its result, corrector iterations, stages)."""
+    ``min_step`` gives up, except that past a fold of the homotopy (the step at its minimum and
+    the corrector converged elsewhere) the stage is accepted, up to ``snaps`` times: the strip
+    snaps to another branch.  Returns (final stage with its result, corrector iterations,
+    stages, snaps)."""
 
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
@@ -848,9 +855,14 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         lam_pred = jnp.where(pred_ok, st.lam + cap * step * dnu, st.lam)
         r = stepper.correct(z_pred, lam_pred, st, d, gtol, ctol)
         near = problem.shape_distance(r.z, z_pred, d) <= opts.max_correction
-        ok = (r.result == 0) & (near | ~s.started)
+        # Past a fold of the homotopy the branch ends: where the step would shrink below its
+        # minimum, a converged corrector far from the prediction is accepted (the strip snaps to
+        # another branch), at most ``snaps`` times.
+        snap = s.started & (r.result == 0) & ~near & (0.5 * s.dh < opts.min_step) & (s.snaps < snaps)
+        ok = (r.result == 0) & (near | ~s.started | snap)
         h = jnp.where(ok, h_try, s.h)
         dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)
+        dh = jnp.where(snap, jnp.maximum(dh, 4.0 * opts.min_step), dh)
         # Giving up at the last stage, the corrector's own failure says why (a converged corrector
         # that left the branch is a failed continuation).
         why = jnp.where(final & (r.result != 0), r.result, int(RESULTS.continuation_failed))
@@ -858,24 +870,26 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         # A failed first stage (h = 0) means the start state is not an equilibrium at all.
         result = jnp.where(~s.started & ~ok, r.result, result)
         stage = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), r, st)
-        return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result)
+        return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result,
+                     s.snaps + snap.astype(s.snaps.dtype))
 
     s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), jnp.asarray(started), stage0,
-               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1))
+               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1), jnp.asarray(0))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
-    return s.stage._replace(result=result), s.steps, s.stages
+    return s.stage._replace(result=result), s.steps, s.stages, s.snaps
 
 
 def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData, data: SceneData,
-               tols: Tolerances, first_step, start=None) -> tuple[Stage, jax.Array, jax.Array]:
+               tols: Tolerances, first_step, start=None) -> tuple[Stage, jax.Array, jax.Array, jax.Array]:
     """Follow the clamp poses from ``data0`` (where z0, lam0 is an equilibrium) to ``data`` with
     the constrained minimiser as corrector (``follow``).
 
     The first stage re-solves at h = 0, which also provides the Hessian for the first predictor.
     Every later stage predicts with the tangent of the equilibrium path, dz/dh = -H^-1 d(grad)/dh
     (implicit function theorem; d(grad)/dh by a forward difference of the gradient), and corrects
-    with the constrained minimiser.  Returns (final stage, inner iterations, stages).
+    with the constrained minimiser.  Returns (final stage, inner iterations, stages, snaps past
+    a fold of the homotopy, at most ``tols.snaps``).
 
     ``start = (exact, H0, C0)``: where ``exact`` (a boolean array) holds, (z0, lam0) is a
     converged equilibrium of ``data0`` with Hessian H0 and constraint Jacobian C0 (a previous
@@ -938,4 +952,5 @@ def run_solver(problem: Problem, opts: SolverOptions, z0, lam0, data0: SceneData
         given = Stage(z0, lam0, tols.mu0, jnp.asarray(0), jnp.asarray(0), H0, factor0, C0)
         stage0 = jax.tree_util.tree_map(lambda a, b: jnp.where(exact, a, b), given, stage0)
         started = exact
-    return follow(problem, opts, Stepper(scenes, tolerances, predict, correct), stage0, started, first_step, data)
+    return follow(problem, opts, Stepper(scenes, tolerances, predict, correct), stage0, started, first_step, data,
+                  tols.snaps)

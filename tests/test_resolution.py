@@ -10,6 +10,7 @@ import pytest
 
 import jaxstrip as js
 from jaxstrip import examples
+from jaxstrip._resolution import refined
 from scipy.linalg import expm
 
 def _reactions(sol):
@@ -138,6 +139,38 @@ def test_default_solve_falls_back_to_the_ribbon_where_the_developable_answer_is_
     assert not forced.converged and forced.stats["model_reason"] == "given (model=)"
     assert js.solve(examples.spatial()).stats["formulation"] == "darboux"
 
+
+
+def test_default_start_snaps_past_a_fold_of_its_homotopy():
+    """Twisted clamps at 60 degrees: the homotopy from the fitted uniform state (an artificial
+    path) runs into a fold, and the default solve snaps past it to another branch
+    (``stats.homotopy_snaps``).  Its answer is resolved and checked independently of that path:
+    continuing the twist from the 45 degree answer (reached without a snap) by a warm start
+    reaches the same equilibrium, and the discretisation with every knot span halved moves the
+    energy by less than 1e-6.  A warm start never snaps: from the narrow strip's 45 degree
+    equilibrium at end shortening 0.1 L the twist to 60 degrees passes a fold, and that solve
+    is refused instead of jumping to another branch."""
+    sixty = js.solve(_twisted(math.radians(60)))
+    assert sixty.converged and sixty.stats["formulation"] == "ribbon" and bool(sixty.stats["stable"])
+    assert int(sixty.stats["homotopy_snaps"]) >= 1
+    below = js.solve(_twisted(math.radians(45)), model=RIBBON)
+    assert below.converged and int(below.stats["homotopy_snaps"]) == 0
+    twisted_on = js.solve(_twisted(math.radians(60)), init=below)
+    assert int(twisted_on.stats["homotopy_snaps"]) == 0
+    assert abs(float(twisted_on.energy) - float(sixty.energy)) <= 1e-10 * abs(float(sixty.energy))
+    fine = js.solve(_twisted(math.radians(60)), init=sixty, model=RIBBON,
+                    discretisation=refined(sixty.meta.problem.disc), accuracy=None)
+    assert abs(float(fine.energy) - float(sixty.energy)) <= 1e-6 * abs(float(sixty.energy))
+
+    def narrow(a):
+        strip = js.Strip(length=1.0, width=0.01, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+        return js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
+                        js.Clamp([0.9, 0, 0.1], [1, 0, 0], [0, math.cos(a), math.sin(a)]))
+
+    start = js.solve(narrow(math.radians(45)), model=RIBBON)
+    past = js.solve(narrow(math.radians(60)), init=start, throw=False)
+    assert not past.converged and int(past.stats["homotopy_snaps"]) == 0
+    assert js.solve(narrow(math.radians(60)), model=RIBBON).converged  # (from the default start: snaps)
 
 @pytest.mark.slow  # (IPOPT on the ribbon model: its own compilations)
 def test_ribbon_model_ipopt_cross_check():
