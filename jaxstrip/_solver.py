@@ -803,6 +803,8 @@ class _Cont(NamedTuple):
     stages: jax.Array
     result: jax.Array
     snaps: jax.Array
+    far: NamedTuple  # the last converged corrector far from its prediction (``follow``)
+    far_h: jax.Array  # its h (-1: none since the last accepted stage)
 
 
 class Stepper(NamedTuple):
@@ -830,9 +832,9 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
     accepted only if the corrector converged near the prediction (``shape_distance`` at most
     ``max_correction``): a corrector that travels far has jumped to another branch of equilibria
     (or a fold), and the step is halved.  Accepted steps double, up to ``max_step``; a step below
-    ``min_step`` gives up, except that past a fold of the homotopy (the step at its minimum and
-    the corrector converged elsewhere) the stage is accepted, up to ``snaps`` times: the strip
-    snaps to another branch.  Returns (final stage with its result, corrector iterations,
+    ``min_step`` gives up, except that past a fold of the homotopy (a corrector of this stage or
+    an earlier rejected one converged far from its prediction) that corrector's equilibrium is
+    accepted instead, up to ``snaps`` times: the strip snaps to another branch.  Returns (final stage with its result, corrector iterations,
     stages, snaps)."""
 
     def cond(s):
@@ -855,14 +857,9 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         lam_pred = jnp.where(pred_ok, st.lam + cap * step * dnu, st.lam)
         r = stepper.correct(z_pred, lam_pred, st, d, gtol, ctol)
         near = problem.shape_distance(r.z, z_pred, d) <= opts.max_correction
-        # Past a fold of the homotopy the branch ends: where the step would shrink below its
-        # minimum, a converged corrector far from the prediction is accepted (the strip snaps to
-        # another branch), at most ``snaps`` times.
-        snap = s.started & (r.result == 0) & ~near & (0.5 * s.dh < opts.min_step) & (s.snaps < snaps)
-        ok = (r.result == 0) & (near | ~s.started | snap)
+        ok = (r.result == 0) & (near | ~s.started)
         h = jnp.where(ok, h_try, s.h)
         dh = jnp.where(ok | ~s.started, jnp.where(s.started, jnp.minimum(2.0 * s.dh, opts.max_step), s.dh), 0.5 * s.dh)
-        dh = jnp.where(snap, jnp.maximum(dh, 4.0 * opts.min_step), dh)
         # Giving up at the last stage, the corrector's own failure says why (a converged corrector
         # that left the branch is a failed continuation).
         why = jnp.where(final & (r.result != 0), r.result, int(RESULTS.continuation_failed))
@@ -870,11 +867,24 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         # A failed first stage (h = 0) means the start state is not an equilibrium at all.
         result = jnp.where(~s.started & ~ok, r.result, result)
         stage = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), r, st)
+        # Past a fold of the homotopy its branch ends.  The last converged corrector that landed
+        # far from its prediction since the last accepted stage is kept; where the continuation
+        # would give up, it is accepted instead (the strip snaps to another branch), at most
+        # ``snaps`` times.  A continuation that does not give up is unchanged by this.
+        far_now = s.started & (r.result == 0) & ~near
+        far = jax.tree_util.tree_map(lambda a, b: jnp.where(far_now, a, b), r, s.far)
+        far_h = jnp.where(ok, -1.0, jnp.where(far_now, h_try, s.far_h))
+        snap = s.started & ~ok & (dh < opts.min_step) & (far_h > s.h) & (s.snaps < snaps)
+        h = jnp.where(snap, far_h, h)
+        dh = jnp.where(snap, 4.0 * opts.min_step, dh)
+        stage = jax.tree_util.tree_map(lambda a, b: jnp.where(snap, a, b), far, stage)
+        result = jnp.where(snap, jnp.where(far_h >= 1.0, 0, -1), result)
+        far_h = jnp.where(snap, -1.0, far_h)
         return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result,
-                     s.snaps + snap.astype(s.snaps.dtype))
+                     s.snaps + snap.astype(s.snaps.dtype), far, far_h)
 
     s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), jnp.asarray(started), stage0,
-               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1), jnp.asarray(0))
+               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1), jnp.asarray(0), stage0, jnp.asarray(-1.0))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
     return s.stage._replace(result=result), s.steps, s.stages, s.snaps
