@@ -803,7 +803,8 @@ class _Cont(NamedTuple):
     stages: jax.Array
     result: jax.Array
     snaps: jax.Array
-    far: NamedTuple  # the last converged corrector far from its prediction (``follow``)
+    far_z: jax.Array  # the last converged corrector far from its prediction (``follow``)
+    far_lam: jax.Array
     far_h: jax.Array  # its h (-1: none since the last accepted stage)
 
 
@@ -841,7 +842,7 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         return (s.result == -1) & (s.stages < opts.max_continuation)
 
     def body(s):
-        h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), 0.0)
+        h_try = jnp.where(s.started, jnp.minimum(1.0, s.h + s.dh), s.h)
         final = h_try >= 1.0
         d, pair = stepper.scenes(h_try, s.h)
         gtol, ctol = stepper.tolerances(final, s.started)
@@ -869,22 +870,25 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         stage = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), r, st)
         # Past a fold of the homotopy its branch ends.  The last converged corrector that landed
         # far from its prediction since the last accepted stage is kept; where the continuation
-        # would give up, it is accepted instead (the strip snaps to another branch), at most
-        # ``snaps`` times.  A continuation that does not give up is unchanged by this.
+        # would give up, the strip snaps to it instead (another branch), at most ``snaps`` times:
+        # the next stage starts there afresh (its derivatives evaluated at h, as the first stage
+        # does at h = 0).  A continuation that does not give up is unchanged by this.
         far_now = s.started & (r.result == 0) & ~near
-        far = jax.tree_util.tree_map(lambda a, b: jnp.where(far_now, a, b), r, s.far)
+        far_z = jnp.where(far_now, r.z, s.far_z)
+        far_lam = jnp.where(far_now, r.lam, s.far_lam)
         far_h = jnp.where(ok, -1.0, jnp.where(far_now, h_try, s.far_h))
         snap = s.started & ~ok & (dh < opts.min_step) & (far_h > s.h) & (s.snaps < snaps)
         h = jnp.where(snap, far_h, h)
         dh = jnp.where(snap, 4.0 * opts.min_step, dh)
-        stage = jax.tree_util.tree_map(lambda a, b: jnp.where(snap, a, b), far, stage)
-        result = jnp.where(snap, jnp.where(far_h >= 1.0, 0, -1), result)
+        stage = stage._replace(z=jnp.where(snap, far_z, stage.z), lam=jnp.where(snap, far_lam, stage.lam))
+        result = jnp.where(snap, -1, result)
         far_h = jnp.where(snap, -1.0, far_h)
-        return _Cont(h, dh, jnp.asarray(True), stage, s.steps + r.steps, s.stages + 1, result,
-                     s.snaps + snap.astype(s.snaps.dtype), far, far_h)
+        return _Cont(h, dh, ~snap, stage, s.steps + r.steps, s.stages + 1, result,
+                     s.snaps + snap.astype(s.snaps.dtype), far_z, far_lam, far_h)
 
     s0 = _Cont(jnp.asarray(0.0), jnp.asarray(first_step, dtype=float), jnp.asarray(started), stage0,
-               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1), jnp.asarray(0), stage0, jnp.asarray(-1.0))
+               jnp.asarray(0), jnp.asarray(0), jnp.asarray(-1), jnp.asarray(0), stage0.z, stage0.lam,
+               jnp.asarray(-1.0))
     s = jax.lax.while_loop(cond, body, s0)
     result = jnp.where(s.result == -1, int(RESULTS.continuation_failed), s.result)
     return s.stage._replace(result=result), s.steps, s.stages, s.snaps
