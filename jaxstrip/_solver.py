@@ -826,7 +826,7 @@ class Stepper(NamedTuple):
 def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, first_step, data, snaps=0):
     """The continuation driver: follow the clamp poses along the homotopy h in [0, 1] by
     predictor-corrector stages, from ``stage0`` (an equilibrium at h = 0 where ``started``, else
-    re-solved there first) to ``data`` at h = 1.
+    re-solved there first; after a snap likewise at the h it snapped to) to ``data`` at h = 1.
 
     Each stage tries h + dh: the tangent predictor, capped so that the predicted change of the
     shape stays within 4 ``max_correction`` (rotation invariant), then the corrector.  A stage is
@@ -834,9 +834,9 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
     ``max_correction``): a corrector that travels far has jumped to another branch of equilibria
     (or a fold), and the step is halved.  Accepted steps double, up to ``max_step``; a step below
     ``min_step`` gives up, except that past a fold of the homotopy (a corrector of this stage or
-    an earlier rejected one converged far from its prediction) that corrector's equilibrium is
-    accepted instead, up to ``snaps`` times: the strip snaps to another branch.  Returns (final stage with its result, corrector iterations,
-    stages, snaps)."""
+    an earlier rejected one converged far from its prediction) the continuation restarts from
+    that corrector's equilibrium instead, up to ``snaps`` times: the strip snaps to another
+    branch.  Returns (final stage with its result, corrector iterations, stages, snaps)."""
 
     def cond(s):
         return (s.result == -1) & (s.stages < opts.max_continuation)
