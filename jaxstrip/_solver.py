@@ -865,7 +865,8 @@ def follow(problem, opts: SolverOptions, stepper: Stepper, stage0, started, firs
         # that left the branch is a failed continuation).
         why = jnp.where(final & (r.result != 0), r.result, int(RESULTS.continuation_failed))
         result = jnp.where(ok & final, 0, jnp.where(dh < opts.min_step, why, -1))
-        # A failed first stage (h = 0) means the start state is not an equilibrium at all.
+        # A failed first stage (at h = 0, or where a snap restarts) means its state is not an
+        # equilibrium at all.
         result = jnp.where(~s.started & ~ok, r.result, result)
         stage = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), r, st)
         # Past a fold of the homotopy its branch ends.  The last converged corrector that landed
