@@ -40,7 +40,7 @@ try:  # (jax's context that makes the evaluation trace the current one; private,
 except ImportError:  # pragma: no cover
     _eval_trace = None
 
-__all__ = ["jit", "jit_chain", "compiler_options", "outside_transformations"]
+__all__ = ["jit", "jit_chain", "ChainStart", "compiler_options", "outside_transformations"]
 
 
 def outside_transformations():
@@ -284,10 +284,13 @@ class _Chained:
     Outside JAX transformations the two compiled executables are kept per input signature (the
     tree structure, shapes, dtypes and weak types of ``args``; a new signature compiles anew, like
     ``jax.jit``).  Inside a user's jit, vmap or grad both parts are traced into the outer program.
+    ``first`` may be a ``ChainStart`` that other chains start with too: its executables are then
+    compiled once for all of them.
     """
 
     def __init__(self, first, second, meanwhile=None, key=None):
-        self._first = _Jitted(first)
+        self._start = first if isinstance(first, ChainStart) else ChainStart(first, key)
+        self._first = self._start.jitted
         self._second = _Jitted(second)
         # What identifies the two programs across processes (``_ProgramStore``); None: not stored.
         self._key = key
@@ -308,9 +311,16 @@ class _Chained:
         return second(first(*args), *args)
 
     def _compile(self, args):
+        signature = _input_signature(args)
         store = _store() if self._key is not None else None
         lower = self._lower if store is None else functools.partial(_lower_stored, store, self._key)
-        lowered = lower("first", self._first, args)
+        found = self._start.programs.get(signature)
+        if found is not None:  # (compiled for another chain with the same start)
+            first, out_info = found
+            return first, lower("second", self._second, (out_info, *args)).compile()
+        lower_first = (self._lower if store is None or self._start.key is None
+                       else functools.partial(_lower_stored, store, self._start.key))
+        lowered = lower_first("first", self._first, args)
         with concurrent.futures.ThreadPoolExecutor(1) as worker:
             # The first compiles on the worker while this thread traces the second (its inputs
             # are the first's outputs, as abstract values) and then compiles it.
@@ -318,7 +328,9 @@ class _Chained:
             second = lower("second", self._second, (lowered.out_info, *args)).compile()
             if self._meanwhile is not None:
                 self._meanwhile()
-            return pending.result(), second
+            first = pending.result()
+        self._start.programs[signature] = (first, lowered.out_info)
+        return first, second
 
     @staticmethod
     def _lower(part, program, args):
@@ -330,6 +342,17 @@ class _Chained:
 
     def _cache_size(self):
         return len(self._programs) + self._first._inner._cache_size() + self._second._inner._cache_size()
+
+
+class ChainStart:
+    """The first program of chains (``jit_chain``) that differ only in their second: jitted
+    once, its executables kept per input signature for all of them.  ``key``: what identifies it
+    across processes (``_ProgramStore``; None: not stored)."""
+
+    def __init__(self, f, key=None):
+        self.jitted = _Jitted(f)
+        self.key = key
+        self.programs = {}  # input signature -> (compiled executable, its outputs' abstract values)
 
 
 def jit_chain(first, second, meanwhile=None, key=None):

@@ -841,10 +841,10 @@ class DarbouxProblem:
         return dict(position=x, frame=F, director=director, kappa_n=kn, kappa_g=jnp.full_like(kn, data.kg0),
                     tau_g=tau, d0=d0, d0_prime=d0p, energy_density=f, regularity=xr)
 
-    def evaluate_uniform(self, control, data, n: int):
-        """``evaluate`` at n uniform arc lengths s in [0, 1] (arc length is the parameter), with
-        the Bishop angle ``sigma``: (s, fields)."""
-        s = jnp.linspace(0.0, 1.0, n)
+    def evaluate_along(self, control, data, t):
+        """``evaluate`` at the fractions t (m,) of the arc length (increasing, in [0, 1]; arc
+        length is the parameter, so s = t), with the Bishop angle ``sigma``: (s, fields)."""
+        s = jnp.asarray(t)
         return s, dict(self.evaluate(control, data, s), sigma=self.bishop_angle(control, s))
 
     def bishop_angle(self, control, s):

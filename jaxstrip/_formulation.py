@@ -69,7 +69,7 @@ class Formulation(Protocol):
     def diagnostics(self, z, data): """Isometry residuals, closure, end pose error, regularity margin."""
 
     # ------------------------------------------------------------------ evaluation along the strip
-    def evaluate_uniform(self, control, data, n): """(s, fields) at n uniform arc lengths."""
+    def evaluate_along(self, control, data, t): """(s, fields) at the fractions t (m,) of the arc length."""
 
     # ------------------------------------------------------------------ IPOPT's NLP (_ipopt.py)
     def ipopt_nlp(self, constraints): """(f, g, Hessian of the Lagrangian or None, Jacobian in reverse mode)."""

@@ -244,8 +244,8 @@ class PlanarProblem:
         return x, mult / self.constraint_weights()
 
     # ------------------------------------------------------------------ evaluation and warm starts
-    def evaluate_uniform(self, control, data, n: int):
-        return self.darboux.evaluate_uniform(control, data, n)
+    def evaluate_along(self, control, data, t):
+        return self.darboux.evaluate_along(control, data, t)
 
     def warm_start_state(self, init, data, old, shift, ratio):
         return self.darboux.warm_start_state(init, data, old, shift, ratio)

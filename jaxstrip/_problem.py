@@ -308,12 +308,13 @@ class Problem:
         )
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate_uniform(self, control, data, n: int):
-        """Everything along the strip at n parameters u_i of uniform arc length (``_uniform``):
-        (s, fields) with s the arc lengths (units L, s(1) the centre line's length) and the fields
-        of ``DarbouxProblem.evaluate`` (energy density per unit length, B / L^2).  The Bishop
-        angle sigma (sigma' = tau_g) by the cumulative trapezoid rule on the samples."""
-        u, s = self._uniform(control, n)
+    def evaluate_along(self, control, data, t):
+        """Everything along the strip at the parameters u_i where the arc length is the fraction
+        t_i (m,) of the centre line's (``_uniform``): (s, fields) with s the arc lengths (units L,
+        s(1) the centre line's length) and the fields of ``DarbouxProblem.evaluate`` (energy
+        density per unit length, B / L^2).  The Bishop angle sigma (sigma' = tau_g) by the
+        cumulative trapezoid rule on the samples."""
+        u, s = self._uniform(control, t)
         G, E, d0 = control
         B = [evaluate_basis(self.basis, u, k) for k in range(3)]
         v = local_values(B, G, E, d0)
@@ -345,11 +346,11 @@ class Problem:
         speed = safe_norm(evaluate_basis(b, nodes, 1) @ control[0])
         return table[e] + 0.5 * (u - left) * (speed @ jnp.asarray(wg))
 
-    def _uniform(self, control, n):
-        """Parameters u_i with arc length s(u_i) = i / (n - 1) * s(1) (Newton on s(u)), and s."""
+    def _uniform(self, control, t):
+        """Parameters u_i with arc length s(u_i) = t_i s(1) (Newton on s(u)), and s."""
         table = self._arc_length_table(control)
-        target = jnp.linspace(0.0, 1.0, n) * table[-1]
-        u = jnp.linspace(0.0, 1.0, n)
+        u = jnp.asarray(t)
+        target = u * table[-1]
         for _ in range(4):
             s = self._arc_length(control, table, u)
             speed = safe_norm(evaluate_basis(self.basis, u, 1) @ control[0])

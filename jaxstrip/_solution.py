@@ -210,7 +210,8 @@ class Solution(_Equilibrium):
         SolveError for a failed solve unless ``allow_unconverged``.
         """
         self._check(allow_unconverged)
-        return _sample(self, n)
+        out = _along(self, _fractions(n))
+        return out["s"][:n], out["position"][:n], out["director"][:n]
 
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
@@ -221,7 +222,8 @@ class Solution(_Equilibrium):
         (E h kappa / (2 (1 - nu^2)), units of E); the Darboux frame: ``tangent``, ``width_direction``
         and the surface ``normal`` (n, 3), unit vectors in world axes."""
         self._check(allow_unconverged)
-        return _fields(self, n)
+        out = _along(self, _fractions(n))
+        return {k: v[:n] for k, v in out.items() if k not in ("position", "director")}
 
 
 
@@ -240,25 +242,38 @@ jax.tree_util.register_pytree_node(Solution, _solution_flatten, _solution_unflat
 
 
 # ---------------------------------------------------------------------------------------------
-# evaluation along the solved curve (the formulation's ``evaluate_uniform``)
+# evaluation along the solved curve (the formulation's ``evaluate_along``)
+
+# The fewest points one evaluation program computes: ``sample(n)`` and ``fields(n)`` evaluate
+# at n points padded to the next power of two at least this large, so that one compiled
+# program per formulation serves every n up to it (a program costs seconds to compile, and
+# evaluating a hundred points more costs microseconds).
+MIN_POINTS = 128
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _sample(sol: Solution, n: int):
-    L = sol.scene.strip.length
-    s, ev = sol.meta.problem.evaluate_uniform(sol.control, scene_data(sol.scene), n)
-    return s * L, sol.scene.start.position + L * ev["position"], ev["director"]
+def _fractions(n) -> np.ndarray:
+    """n uniform fractions i / (n - 1) of the arc length, padded with 1.0 (zero-length
+    intervals, which add nothing to the Bishop angle's integral) to ``MIN_POINTS`` or the next
+    power of two above n."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"the number of points must be a positive integer, got {n!r}")
+    n = int(n)
+    t = np.ones(max(MIN_POINTS, 1 << (n - 1).bit_length()))
+    t[:n] = np.linspace(0.0, 1.0, n)
+    return t
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _fields(sol: Solution, n: int):
+@jax.jit
+def _along(sol: Solution, t):
+    """Positions, directors and fields at the fractions t of the arc length (world units)."""
     L = sol.scene.strip.length
     B = sol.scene.strip.bending_stiffness
-    s, ev = sol.meta.problem.evaluate_uniform(sol.control, scene_data(sol.scene), n)
+    s, ev = sol.meta.problem.evaluate_along(sol.control, scene_data(sol.scene), t)
     out = dict(s=s * L, kappa_n=ev["kappa_n"], kappa_g=ev["kappa_g"], tau_g=ev["tau_g"], d0=ev["d0"],
                energy_density=ev["energy_density"] * B / L**2, regularity=ev["regularity"], sigma=ev["sigma"],
                tangent=ev["frame"][:, :, 0], width_direction=ev["frame"][:, :, 1], normal=ev["frame"][:, :, 2])
-    return dict(out, **_stress(sol.scene.strip, out))
+    return dict(out, **_stress(sol.scene.strip, out), position=sol.scene.start.position + L * ev["position"],
+                director=ev["director"])
 
 
 def _stress(strip, f):

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._adaptive import solve_adaptive
 from ._clips import solve_spans
-from ._compile import jit as _jit, jit_chain as _jit_chain, outside_transformations
+from ._compile import ChainStart, jit as _jit, jit_chain as _jit_chain, outside_transformations
 from ._diagnostics import EDGE_MARGIN, closure_tolerance, hessian_stats, hessian_stats_compiled
 from ._implicit import equilibrium, output_jacobians, with_jacobians
 from ._ipopt import solve_ipopt, uniform_start
@@ -110,13 +110,9 @@ def _refined_problem(problem):
 @functools.lru_cache(maxsize=None)
 def _compiled(problem, opts: SolverOptions):
     """The jitted solve for one discretisation, model and method (cached): the continuation loop
-    and the end of the solve as two programs compiled concurrently (``_compile.jit_chain``)."""
-
-    def loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
-        # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
-        # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
-        stage, steps, stages, snaps = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
-        return stage.z, stage.lam, stage.mu, stage.result, stage.hessian, stage.jacobian, steps, stages, snaps
+    and the end of the solve as two programs compiled concurrently (``_compile.jit_chain``).
+    The loop does not depend on ``opts.estimate`` (``_loop``): with and without the estimate
+    (``accuracy=None``) the solves share its executables."""
 
     def finish(found, z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
         z, lam, mu, result, H, C, steps, stages, snaps = found
@@ -137,7 +133,22 @@ def _compiled(problem, opts: SolverOptions):
         C = jax.ShapeDtypeStruct((problem.n_constraints, problem.n_free), jnp.float64)
         hessian_stats_compiled(problem, False).lower(H, C).compile()
 
-    return _jit_chain(loop, finish, hessian_stats_program, _program_key("solve", problem, opts))
+    return _jit_chain(_loop(problem, dataclasses.replace(opts, estimate=True)), finish, hessian_stats_program,
+                      _program_key("solve", problem, opts))
+
+
+@functools.lru_cache(maxsize=None)
+def _loop(problem, opts: SolverOptions):
+    """The continuation loop's program (``ChainStart``), shared by the solves whose options
+    differ only in what the end of the solve computes."""
+
+    def loop(z0, lam0, data0, data, tols, first_step, bending_stiffness, length, start=None):
+        # The equilibrium is differentiable in the scene (implicit function theorem, _implicit.py);
+        # the diagnostics are not (they describe the solve, and eigenvalues have kinks).
+        stage, steps, stages, snaps = equilibrium(problem, opts)(data, z0, lam0, data0, tols, first_step, start)
+        return stage.z, stage.lam, stage.mu, stage.result, stage.hessian, stage.jacobian, steps, stages, snaps
+
+    return ChainStart(loop, _program_key("loop", problem, opts))
 
 
 def _program_key(kind, problem, opts):

@@ -120,7 +120,8 @@ class SolverOptions:
     # the start whether it is stable or not (``solve(..., stationary=True)``).
     stationary: bool = False
     # The a-posteriori estimate of the discretisation error at the end of the solve
-    # (``_resolution.py``); off for ``solve(..., accuracy=None)``.
+    # (``_resolution.py``); off for ``solve(..., accuracy=None)``.  Read only by the end of the
+    # solve, not by the continuation loop (which the solves with and without it share).
     estimate: bool = True
     # The Newton iteration keeps the Darboux formulation's Hessian in its structure and factorises
     # it by the O(n) Riccati recursion (``_linalg.factor_spans``) instead of as a dense matrix

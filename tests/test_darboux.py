@@ -331,6 +331,44 @@ def test_3d_examples_are_isometric_to_the_flat_strip(example_solution):
     assert worst < 1e-5, (name, worst)
 
 
+def test_sampling_and_a_solve_without_the_estimate_compile_no_new_solve(example_solution):
+    """sample(n) and fields(n) for every n up to 128 run one compiled evaluation program, and
+    their values at the n points are the formulation's evaluation at exactly those points (not
+    padded); a solve with accuracy=None after the default solve runs the continuation loop that
+    solve compiled (only the end of the solve differs) and reaches the same equilibrium."""
+    from jaxstrip import _solution
+
+    name, scene, sol = example_solution
+    sol.sample(2)
+    programs = _solution._along._cache_size()
+    got = {n: sol.sample(n) for n in (3, 11, 101, 128)}
+    fields = sol.fields(57)
+    assert _solution._along._cache_size() == programs
+    problem, data, L = sol.meta.problem, scene_data(scene), float(scene.strip.length)
+    for n, (s, x, d) in got.items():
+        s_ref, ev = problem.evaluate_along(sol.control, data, jnp.linspace(0.0, 1.0, n))
+        assert s.shape == (n,) and x.shape == (n, 3) and d.shape == (n, 3)
+        np.testing.assert_allclose(np.asarray(x), np.asarray(scene.start.position) + L * np.asarray(ev["position"]),
+                                   rtol=0, atol=1e-14 * L)
+        np.testing.assert_allclose(np.asarray(d), np.asarray(ev["director"]), rtol=0, atol=1e-13)
+    _, ev = problem.evaluate_along(sol.control, data, jnp.linspace(0.0, 1.0, 57))
+    for key in ("kappa_n", "tau_g", "d0", "sigma"):
+        np.testing.assert_allclose(np.asarray(fields[key]), np.asarray(ev[key]), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="positive integer"):
+        sol.sample(0)
+    # The solve without the estimate: the default solve's loop executables, a program of its own
+    # only for the end of the solve.
+    p = _plan.plan(scene, discretisation=examples.EXAMPLE_DISCRETISATION[name])
+    start = _solve._compiled(p.problem, p.opts)._start
+    loops = len(start.programs)
+    assert loops >= 1
+    bare = js.solve(scene, discretisation=examples.EXAMPLE_DISCRETISATION[name], accuracy=None)
+    assert _solve._compiled(p.problem, dataclasses.replace(p.opts, estimate=False))._start is start
+    assert len(start.programs) == loops
+    assert bare.converged and math.isnan(float(bare.stats["energy_error_estimate"]))
+    assert float(bare.energy) == float(sol.energy)
+
+
 @pytest.mark.slow
 def test_3d_energy_converges_under_refinement():
     """Example 2's energy at n = 16, 24 against n = 32: the error falls at least 4-fold
