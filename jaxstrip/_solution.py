@@ -210,8 +210,8 @@ class Solution(_Equilibrium):
         SolveError for a failed solve unless ``allow_unconverged``.
         """
         self._check(allow_unconverged)
-        out = _along(self, _fractions(n))
-        return out["s"][:n], out["position"][:n], out["director"][:n]
+        out = _first(_along(self, _fractions(n)), n)
+        return out["s"], out["position"], out["director"]
 
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
@@ -222,8 +222,8 @@ class Solution(_Equilibrium):
         (E h kappa / (2 (1 - nu^2)), units of E); the Darboux frame: ``tangent``, ``width_direction``
         and the surface ``normal`` (n, 3), unit vectors in world axes."""
         self._check(allow_unconverged)
-        out = _along(self, _fractions(n))
-        return {k: v[:n] for k, v in out.items() if k not in ("position", "director")}
+        out = _first(_along(self, _fractions(n)), n)
+        return {k: v for k, v in out.items() if k not in ("position", "director")}
 
 
 
@@ -261,6 +261,14 @@ def _fractions(n) -> np.ndarray:
     t = np.ones(max(MIN_POINTS, 1 << (n - 1).bit_length()))
     t[:n] = np.linspace(0.0, 1.0, n)
     return t
+
+
+def _first(fields: dict, n: int) -> dict:
+    """The first n points of the padded evaluation: on the host for concrete arrays (an eager
+    slice would compile a small program for every new n), as a slice inside a transformation."""
+    if any(isinstance(v, jax.core.Tracer) for v in fields.values()):
+        return {k: v[:n] for k, v in fields.items()}
+    return {k: jax.device_put(np.asarray(v)[:n]) for k, v in fields.items()}
 
 
 @jax.jit

@@ -96,8 +96,14 @@ def _plain_central_differences(base, sol, h, **kw):
     for i in range(N_THETA):
         e = np.zeros(N_THETA)
         e[i] = h
-        plus = js.solve(scene_of(base, jnp.asarray(e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13, **kw)
-        minus = js.solve(scene_of(base, jnp.asarray(-e)), init=sol, discretisation=sol.meta.problem.disc, tol=1e-13,
+        # (Across a change of the reference curvature a warm start's predictor integrates: a
+        # program of its own, which test_darboux's slow test checks.  The default start's
+        # homotopy keeps the scene's curvature and reaches the equilibrium ``sol`` is on, the
+        # branch of the default start.)
+        init = None if NAMES[i] == "reference curvature" else sol
+        plus = js.solve(scene_of(base, jnp.asarray(e)), init=init, discretisation=sol.meta.problem.disc, tol=1e-13,
+                        **kw)
+        minus = js.solve(scene_of(base, jnp.asarray(-e)), init=init, discretisation=sol.meta.problem.disc, tol=1e-13,
                          **kw)
         cols.append((np.asarray(observables(plus)) - np.asarray(observables(minus))) / (2 * h))
     return np.stack(cols, axis=1)
