@@ -246,8 +246,8 @@ jax.tree_util.register_pytree_node(Solution, _solution_flatten, _solution_unflat
 
 # The fewest points one evaluation program computes: ``sample(n)`` and ``fields(n)`` evaluate
 # at n points padded to the next power of two at least this large, so that one compiled
-# program per formulation serves every n up to it (a program costs seconds to compile, and
-# evaluating a hundred points more costs microseconds).
+# program per formulation serves every n up to it (a program costs seconds to compile; a call
+# of the compiled one, about 2 ms: experiments/after_first_solve.py).
 MIN_POINTS = 128
 
 
