@@ -22,6 +22,8 @@ import tempfile
 
 import numpy as np
 
+from first_run import _env  # (this folder is the script's: on sys.path)
+
 _CHILD = r"""
 import json, sys, time
 import jax
@@ -60,7 +62,7 @@ def main(argv=None):
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     trees = [here] + [os.path.abspath(t) for t in args.tree]
     runs = {t: [] for t in trees}
-    env0 = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env0 = _env()  # (without the compilation cache's variables, as first_run.py's processes)
     for _ in range(args.repeat):
         for t in trees:  # (alternating, so that the machine's phases affect every tree alike)
             env = dict(env0, PYTHONPATH=t)

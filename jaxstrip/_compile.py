@@ -306,12 +306,11 @@ class _Chained:
         key = _input_signature(args)
         programs = self._programs.get(key)
         if programs is None:
-            programs = self._programs[key] = self._compile(args)
+            programs = self._programs[key] = self._compile(args, key)
         first, second = programs
         return second(first(*args), *args)
 
-    def _compile(self, args):
-        signature = _input_signature(args)
+    def _compile(self, args, signature):
         store = _store() if self._key is not None else None
         lower = self._lower if store is None else functools.partial(_lower_stored, store, self._key)
         found = self._start.programs.get(signature)

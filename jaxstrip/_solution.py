@@ -210,8 +210,8 @@ class Solution(_Equilibrium):
         SolveError for a failed solve unless ``allow_unconverged``.
         """
         self._check(allow_unconverged)
-        out = _first(_along(self, _fractions(n)), n)
-        return out["s"], out["position"], out["director"]
+        out = _along(self, _fractions(n))
+        return tuple(_first({k: out[k] for k in ("s", "position", "director")}, n).values())
 
     def fields(self, n: int = 101, *, allow_unconverged: bool = False):
         """Fields at n uniform arc lengths: dict with s (world units); kappa_n, kappa_g, tau_g
