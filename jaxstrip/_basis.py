@@ -55,9 +55,10 @@ def gauss_rule(bounds: np.ndarray, points: int, uniform: bool) -> tuple[np.ndarr
     return (left[:, None] + 0.5 * h[:, None] * (xg[None, :] + 1.0)).ravel(), (0.5 * h[:, None] * wg[None, :]).ravel()
 
 
-def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> np.ndarray:
+def clamped_uniform_knots(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = (),
+                          extra: tuple = ()) -> np.ndarray:
     """Open knot vector with ``n`` basis functions of degree ``p`` on [0, 1] (``knot_layout``)."""
-    return knot_layout(n, p, grading, kinks, jumps)[0]
+    return knot_layout(n, p, grading, kinks, jumps, extra)[0]
 
 
 def _piece_spans(n_elem: int, lengths: tuple) -> np.ndarray:
@@ -83,7 +84,7 @@ def interior_spans(n: int, p: int, kinks: tuple = (), jumps: tuple = ()) -> int:
 
 
 @functools.lru_cache(maxsize=256)
-def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()):
+def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = (), extra: tuple = ()):
     """(knots, bounds, first) of ``n`` clamped B-splines of degree ``p``: the knot vector, the knot
     spans' boundaries (n_elem + 1,) and the first non-zero basis function of each span (n_elem,).
 
@@ -91,14 +92,16 @@ def knot_layout(n: int, p: int, grading: float = 0.0, kinks: tuple = (), jumps: 
     knots.  At a kink (an arc length in (0, 1) where the fields may have a corner: an interior
     point force, whose force makes the curvature's slope jump) the knot has multiplicity p, so the
     splines are only continuous there; at a jump (a point moment: the curvature itself jumps)
-    multiplicity p + 1, so they may jump.  The remaining spans (``interior_spans``) are shared
-    between the pieces between breaks in proportion to their lengths (at least one each),
-    uniform (or graded) within each piece."""
-    if not kinks and not jumps:
+    multiplicity p + 1, so they may jump.  ``extra``: simple knots (multiplicity 1: the splines
+    keep their full smoothness) at given arc lengths, for local refinement.  The remaining spans
+    (``interior_spans``) are shared between the pieces between breaks in proportion to their
+    lengths (at least one each), uniform (or graded) within each piece."""
+    if not kinks and not jumps and not extra:
         bounds = element_breaks(n - p, grading)
         return np.concatenate([np.zeros(p), bounds, np.ones(p)]), bounds, np.arange(n - p)
     mult = {float(k): p for k in kinks}
     mult.update({float(j): p + 1 for j in jumps})
+    mult.update({float(k): 1 for k in extra})
     breaks = sorted(mult)
     n_elem = interior_spans(n, p, kinks, jumps)
     if n_elem < len(breaks) + 1:
@@ -138,6 +141,7 @@ class Basis:
       grading    float         the knots' grading (``element_breaks``; 0: uniform)
       kinks      tuple         arc lengths of the knots of multiplicity p (``knot_layout``)
       jumps      tuple         arc lengths of the knots of multiplicity p + 1
+      extra      tuple         arc lengths of extra simple knots (local refinement)
       bounds     (n_elem + 1,) the knot spans' boundaries
       first      (n_elem,)     the first non-zero basis function of each span (e without kinks)
     """
@@ -157,6 +161,7 @@ class Basis:
     jumps: tuple = ()
     bounds: np.ndarray | None = None
     first: np.ndarray | None = None
+    extra: tuple = ()
 
     @property
     def n_elem(self) -> int:
@@ -165,7 +170,7 @@ class Basis:
     @property
     def uniform(self) -> bool:
         """Uniform spans with simple knots (the tables' exact uniform formulas apply)."""
-        return self.grading == 0.0 and not self.kinks and not self.jumps
+        return self.grading == 0.0 and not self.kinks and not self.jumps and not self.extra
 
     def greville(self) -> np.ndarray:
         """Greville abscissae (knot averages): where control values sit along [0, 1]."""
@@ -212,9 +217,10 @@ def _design(knots: np.ndarray, p: int, u: np.ndarray, nu: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> Basis:
+def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = (),
+               extra: tuple = ()) -> Basis:
     """Build the basis tables for ``n`` control values of degree ``degree`` on knots of the given
-    ``grading``, ``kinks`` and ``jumps`` (``knot_layout``).
+    ``grading``, ``kinks``, ``jumps`` and ``extra`` simple knots (``knot_layout``).
 
     ``n_gauss`` Gauss–Legendre points per knot span integrate polynomials of degree
     2 n_gauss - 1 exactly; the energy density is rational in the control values, so the rule is
@@ -226,9 +232,9 @@ def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: t
         raise ValueError(
             f"need at least degree + 4 = {degree + 4} control points per field, got {n}"
         )
-    knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks), tuple(jumps))
+    knots, bounds, first = knot_layout(n, degree, grading, tuple(kinks), tuple(jumps), tuple(extra))
     n_elem = len(bounds) - 1
-    u, weight = gauss_rule(bounds, n_gauss, grading == 0.0 and not kinks and not jumps)
+    u, weight = gauss_rule(bounds, n_gauss, grading == 0.0 and not kinks and not jumps and not extra)
     element = np.repeat(np.arange(n_elem), n_gauss)
     values = np.stack([_design(knots, degree, u, k) for k in range(3)])
     cols = first[element][:, None] + np.arange(degree + 1)[None, :]
@@ -237,17 +243,18 @@ def make_basis(n: int, degree: int, n_gauss: int, grading: float = 0.0, kinks: t
     assert np.allclose(np.abs(values).sum(axis=2), np.abs(local).sum(axis=2))
     integral = values[0].T @ weight
     return Basis(n, degree, n_gauss, knots, u, weight, values, local, element, integral, float(grading),
-                 tuple(kinks), tuple(jumps), bounds, first)
+                 tuple(kinks), tuple(jumps), bounds, first, tuple(extra))
 
 
 @functools.lru_cache(maxsize=64)
-def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = ()) -> np.ndarray:
+def _span_polynomials(n: int, degree: int, grading: float = 0.0, kinks: tuple = (), jumps: tuple = (),
+                      extra: tuple = ()) -> np.ndarray:
     """Power-basis coefficients C[e, a, k] of the p + 1 non-zero basis functions on span e:
     N_{first_e+a}(u) = sum_k C[e, a, k] x^k with x = (u - u_e) / h_e in [0, 1]."""
     p = degree
-    knots, bounds, first = knot_layout(n, p, grading, kinks, jumps)
+    knots, bounds, first = knot_layout(n, p, grading, kinks, jumps, extra)
     n_elem = len(bounds) - 1
-    uniform = grading == 0.0 and not kinks and not jumps
+    uniform = grading == 0.0 and not kinks and not jumps and not extra
     x = np.linspace(0.0, 1.0, p + 1)
     vander = np.vander(x, p + 1, increasing=True)
     C = np.zeros((n_elem, p + 1, p + 1))
@@ -270,7 +277,7 @@ def evaluate_basis(basis: Basis, u, nu: int = 0):
     """
     n, p = basis.n, basis.degree
     n_elem = basis.n_elem
-    C = jnp.asarray(_span_polynomials(n, p, basis.grading, basis.kinks, basis.jumps))
+    C = jnp.asarray(_span_polynomials(n, p, basis.grading, basis.kinks, basis.jumps, basis.extra))
     u = jnp.asarray(u)
     flat = jnp.ravel(u)
     if basis.uniform:

@@ -866,7 +866,7 @@ class DarbouxProblem:
 def make_darboux_problem(disc: Discretisation, model: Model, substeps: int = 4, loaded: bool = False,
                          loads: Loads = NO_LOADS) -> DarbouxProblem:
     n, p = disc.n_control, disc.degree
-    basis = make_basis(n, p, disc.n_gauss, disc.grading, disc.kinks, disc.jumps)
+    basis = make_basis(n, p, disc.n_gauss, disc.grading, disc.kinks, disc.jumps, disc.extra_knots)
     interior_d0 = np.arange(1, n - 1) if model.clamp_ruling == "fixed" else np.arange(n)
     n_free = n + len(interior_d0)
     # The regularity check grid (16 points per span), where the diagnostics sample the pose too.

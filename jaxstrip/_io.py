@@ -37,10 +37,10 @@ A scene file has three required tables and three optional ones::
     tangent = [1.0, 0.0, 0.0]
     width_direction = [0.0, 1.0, 0.0]
 
-    [solver]                     # optional: method, tolerance, constraints, n_control, degree, n_gauss
-    method = "newton"
+    [solver]                     # optional: method, tolerance, constraints, and the Discretisation's
+    method = "newton"            #   n_control, degree, n_gauss, test_degree, grading, kinks, jumps, extra_knots
 
-    [model]                      # optional: width_term, clamp_ruling
+    [model]                      # optional: width_term, clamp_ruling, formulation
     width_term = "wunderlich"
 
 ``load_scene`` returns ``(scene, options)`` where ``options`` holds only what the file gives, under
@@ -74,8 +74,10 @@ _END_OPTIONAL = ("force", "free")  # Scene.end_force; free = true: Scene(end=Non
 _LOAD_KEYS = ("distributed", "gravity", "point")  # Scene.distributed_load, Scene.gravity, Scene.point_loads
 _POINT_KEYS = ("arc_length", "force")  # a PointLoad
 _CLIP_KEYS = ("arc_length",) + _CLAMP_KEYS  # a Clip
-_SOLVER_KEYS = ("method", "tolerance", "constraints", "n_control", "degree", "n_gauss")
-_MODEL_KEYS = ("width_term", "clamp_ruling")
+_DISC_INTEGERS = ("n_control", "degree", "n_gauss", "test_degree")
+_DISC_LISTS = ("kinks", "jumps", "extra_knots")  # (arc lengths / L)
+_SOLVER_KEYS = ("method", "tolerance", "constraints") + _DISC_INTEGERS + ("grading",) + _DISC_LISTS
+_MODEL_KEYS = ("width_term", "clamp_ruling", "formulation")
 _TABLES = {
     "strip": _STRIP_REQUIRED + _STRIP_OPTIONAL,
     "start": _CLAMP_KEYS,
@@ -286,11 +288,17 @@ def scene_from_dict(doc: dict):
                 raise InvalidSceneError(
                     f"[solver] constraints must be one of {', '.join(constraints)}, got {c!r}")
             options["constraints"] = c
-        disc = {k: solver[k] for k in ("n_control", "degree", "n_gauss") if k in solver}
+        disc = {k: solver[k] for k in _DISC_INTEGERS + ("grading",) + _DISC_LISTS if k in solver}
         if disc:
             for k, v in disc.items():
-                if not isinstance(v, int) or isinstance(v, bool):
+                if k in _DISC_INTEGERS and (not isinstance(v, int) or isinstance(v, bool)):
                     raise InvalidSceneError(f"[solver] {k} must be an integer, got {v!r}")
+                if k == "grading":
+                    disc[k] = _number("solver", k, v)
+                if k in _DISC_LISTS:
+                    if not isinstance(v, list):
+                        raise InvalidSceneError(f"[solver] {k} must be a list of arc lengths / L, got {v!r}")
+                    disc[k] = tuple(_number("solver", k, x) for x in v)
             try:
                 options["discretisation"] = Discretisation(**disc)
             except InvalidSceneError as e:
@@ -397,13 +405,19 @@ def scene_to_dict(scene: Scene, options: dict | None = None) -> dict:
         if not isinstance(disc, Discretisation):
             raise TypeError(f"option discretisation must be a Discretisation, got {type(disc).__name__}")
         solver.update(n_control=int(disc.n_control), degree=int(disc.degree), n_gauss=int(disc.n_gauss))
+        if disc.test_degree is not None:
+            solver["test_degree"] = int(disc.test_degree)
+        if disc.grading != 0.0:
+            solver["grading"] = float(disc.grading)
+        solver.update({k: [float(x) for x in getattr(disc, k)] for k in _DISC_LISTS if getattr(disc, k)})
     if solver:
         doc["solver"] = solver
     model = options.get("model")
     if model is not None:
         if not isinstance(model, Model):
             raise TypeError(f"option model must be a Model, got {type(model).__name__}")
-        doc["model"] = {"width_term": model.width_term, "clamp_ruling": model.clamp_ruling}
+        doc["model"] = {"width_term": model.width_term, "clamp_ruling": model.clamp_ruling,
+                        "formulation": model.formulation}
     return doc
 
 

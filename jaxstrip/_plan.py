@@ -277,12 +277,13 @@ def _options(method, constraints, stationary, structured, pose_predictor, merit_
 
 def with_kinks(disc: Discretisation, kinks, jumps=()) -> Discretisation:
     """The discretisation with knots of multiplicity p at ``kinks`` and p + 1 at ``jumps`` as well
-    (its own kept; a jump is a kink too)."""
+    (its own kept; a jump is a kink too, and a kink an extra knot)."""
     new_jumps = tuple(sorted(set(disc.jumps) | set(jumps)))
     new_kinks = tuple(sorted((set(disc.kinks) | set(kinks)) - set(new_jumps)))
     if (new_kinks, new_jumps) == (disc.kinks, disc.jumps):
         return disc
-    return dataclasses.replace(disc, kinks=new_kinks, jumps=new_jumps)
+    extra = tuple(k for k in disc.extra_knots if k not in set(new_kinks) | set(new_jumps))
+    return dataclasses.replace(disc, kinks=new_kinks, jumps=new_jumps, extra_knots=extra)
 
 
 def _may_leave_the_plane(scene: Scene) -> bool:

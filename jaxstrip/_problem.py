@@ -567,9 +567,9 @@ class Problem:
 
 @functools.lru_cache(maxsize=32)
 def make_problem(disc: Discretisation, model: Model) -> Problem:
-    if disc.grading != 0.0 or disc.kinks:
-        raise InvalidSceneError("the local formulation runs on uniform knots: it takes no graded knots and no interior "
-                                "point loads; use the default (Darboux) formulation")
+    if disc.grading != 0.0 or disc.kinks or disc.jumps or disc.extra_knots:
+        raise InvalidSceneError("the local formulation runs on uniform knots: it takes no graded or extra knots and no "
+                                "interior point loads; use the default (Darboux) formulation")
     n, p = disc.n_control, disc.degree
     basis = make_basis(n, p, disc.n_gauss)
     interior_gamma = np.arange(2, n - 2)

@@ -66,15 +66,16 @@ def refined(disc: Discretisation) -> Discretisation:
 
 @functools.lru_cache(maxsize=None)
 def _transfer(n_from: int, n_to: int, p: int, grading_from: float = 0.0, grading_to: float = 0.0,
-              kinks_from: tuple = (), kinks_to: tuple = (), jumps_from: tuple = (), jumps_to: tuple = ()) -> np.ndarray:
-    knots = clamped_uniform_knots(n_to, p, grading_to, kinks_to, jumps_to)
-    source = clamped_uniform_knots(n_from, p, grading_from, kinks_from, jumps_from)
+              kinks_from: tuple = (), kinks_to: tuple = (), jumps_from: tuple = (), jumps_to: tuple = (),
+              extra_from: tuple = (), extra_to: tuple = ()) -> np.ndarray:
+    knots = clamped_uniform_knots(n_to, p, grading_to, kinks_to, jumps_to, extra_to)
+    source = clamped_uniform_knots(n_from, p, grading_from, kinks_from, jumps_from, extra_from)
     if not jumps_to:
         g = np.array([knots[i + 1: i + p + 1].mean() for i in range(n_to)])  # the target's Greville abscissae
         return np.linalg.solve(_design(knots, p, g, 0), _design(source, p, g, 0))
     # (At a jump a Greville abscissa sits on the discontinuity: least squares on p + 1 Gauss points
     # of every target span instead, exact where the source's knots are among the target's.)
-    bounds = knot_layout(n_to, p, grading_to, kinks_to, jumps_to)[1]
+    bounds = knot_layout(n_to, p, grading_to, kinks_to, jumps_to, extra_to)[1]
     x, _ = np.polynomial.legendre.leggauss(p + 1)
     u = (bounds[:-1, None] + np.diff(bounds)[:, None] * 0.5 * (x[None, :] + 1.0)).ravel()
     return np.linalg.lstsq(_design(knots, p, u, 0), _design(source, p, u, 0), rcond=None)[0]
@@ -86,7 +87,7 @@ def transfer(source: Discretisation, target: Discretisation) -> np.ndarray:
     are among the target's (``prolongation``), the spline interpolant otherwise (a warm start
     from a Solution of another discretisation)."""
     return _transfer(source.n_control, target.n_control, target.degree, source.grading, target.grading,
-                     source.kinks, target.kinks, source.jumps, target.jumps)
+                     source.kinks, target.kinks, source.jumps, target.jumps, source.extra_knots, target.extra_knots)
 
 
 def prolongation(disc: Discretisation) -> np.ndarray:

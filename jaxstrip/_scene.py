@@ -580,7 +580,10 @@ class Discretisation:
     (docs/graded_knots.md).  ``kinks``: arc lengths / L where the knot has multiplicity
     ``degree``, so that the fields may have a corner there (``solve`` adds one at every interior
     point force); ``jumps``: multiplicity ``degree + 1``, so that they may jump (at every interior
-    point moment).  Graded knots and kinks: Darboux, ribbon and planar formulations.
+    point moment).  ``extra_knots``: arc lengths / L of extra simple knots (the fields keep their
+    full smoothness there), for local refinement where the solution varies fast, for example
+    around a twisted inflection point (``refine_around``); each adds one control value to the
+    spans it splits.  Graded, extra knots and kinks: Darboux, ribbon and planar formulations.
     """
 
     n_control: int = 24
@@ -590,6 +593,7 @@ class Discretisation:
     grading: float = 0.0
     kinks: tuple = ()
     jumps: tuple = ()
+    extra_knots: tuple = ()
 
     def __post_init__(self):
         for name in ("n_control", "degree", "n_gauss") + (() if self.test_degree is None else ("test_degree",)):
@@ -608,16 +612,19 @@ class Discretisation:
         if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not 0.0 <= float(g) < 1.0:
             raise InvalidSceneError(f"discretisation grading must be a number in [0, 1) (0: uniform knots), got {g!r}")
         object.__setattr__(self, "grading", float(g))
-        for name in ("kinks", "jumps"):
+        for name in ("kinks", "jumps", "extra_knots"):
             v = tuple(float(k) for k in getattr(self, name))
             if any(not 0.0 < k < 1.0 for k in v) or any(b <= a for a, b in zip(v, v[1:])):
                 raise InvalidSceneError(f"discretisation {name} must be increasing arc lengths / L in (0, 1), got {list(v)}")
             object.__setattr__(self, name, v)
         if set(self.kinks) & set(self.jumps):
             raise InvalidSceneError("discretisation kinks and jumps must be at different arc lengths (a jump is a kink too)")
-        K, J = len(self.kinks), len(self.jumps)
-        need = self.degree + (self.degree - 1) * K + self.degree * J + K + J + 1
-        if (K or J) and self.n_control < need:
-            raise InvalidSceneError(f"discretisation n_control must be >= {need} for {K + J} break"
-                                    f"{'s' if K + J > 1 else ''} in the knots (interior point loads) at degree "
-                                    f"{self.degree}, got {self.n_control}")
+        if set(self.extra_knots) & (set(self.kinks) | set(self.jumps)):
+            raise InvalidSceneError("discretisation extra_knots must be at other arc lengths than its kinks and jumps "
+                                    "(which are knots already)")
+        K, J, X = len(self.kinks), len(self.jumps), len(self.extra_knots)
+        need = self.degree + (self.degree - 1) * K + self.degree * J + K + J + X + 1
+        if (K or J or X) and self.n_control < need:
+            raise InvalidSceneError(f"discretisation n_control must be >= {need} for {K + J + X} break"
+                                    f"{'s' if K + J + X > 1 else ''} in the knots (interior point loads, extra knots) "
+                                    f"at degree {self.degree}, got {self.n_control}")

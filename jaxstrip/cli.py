@@ -41,10 +41,10 @@ example scene file (planar.toml):
   tangent = [0.70710678118654757, 0.0, 0.70710678118654757]
   width_direction = [0.0, 1.0, 0.0]
 
-  [solver]                # optional: method, tolerance, constraints, n_control, degree, n_gauss
-  method = "newton"
+  [solver]                # optional: method, tolerance, constraints, n_control, degree, n_gauss,
+  method = "newton"       #   test_degree, grading, kinks, jumps, extra_knots
 
-  [model]                 # optional: width_term, clamp_ruling
+  [model]                 # optional: width_term, clamp_ruling, formulation
   width_term = "wunderlich"
 
 examples:

@@ -49,20 +49,55 @@ def gradient(setup):
     return jit(jax.grad(setup[0].objective))
 
 
-@pytest.mark.parametrize("n,p,grading,kinks,jumps", [(20, 5, 0.0, (), ()), (24, 5, 0.0, (0.37,), ()), (16, 3, 0.4, (), ()),
-                                                   (30, 5, 0.0, (0.3, 0.6), (0.45,)), (12, 7, 0.0, (), ())])
-def test_bspline_tables_equal_scipy(n, p, grading, kinks, jumps):
+@pytest.mark.parametrize("n,p,grading,kinks,jumps,extra", [
+    (20, 5, 0.0, (), (), ()), (24, 5, 0.0, (0.37,), (), ()), (16, 3, 0.4, (), (), ()),
+    (30, 5, 0.0, (0.3, 0.6), (0.45,), ()), (12, 7, 0.0, (), (), ()),
+    (28, 5, 0.0, (), (), (0.14, 0.141, 0.145, 0.16)), (30, 5, 0.3, (0.6,), (), (0.2, 0.21))])
+def test_bspline_tables_equal_scipy(n, p, grading, kinks, jumps, extra):
     """The basis tables (values and derivatives 1 to 4, Cox-de Boor) equal
     scipy.interpolate.BSpline's to round-off: on uniform and graded knots, at kinks (multiplicity
-    p) and jumps (p + 1, right-continuous), at the knots themselves and beyond both ends
-    (the end pieces extrapolated)."""
+    p), jumps (p + 1, right-continuous) and extra simple knots, at the knots themselves and
+    beyond both ends (the end pieces extrapolated).  The extra knots are in the knot vector once
+    each, with the other spans uniform (or graded) between them."""
     from scipy.interpolate import BSpline
 
-    t = clamped_uniform_knots(n, p, grading, kinks, jumps)
+    t = clamped_uniform_knots(n, p, grading, kinks, jumps, extra)
+    for k in extra:
+        assert np.count_nonzero(t == k) == 1
     u = np.concatenate([np.linspace(-0.1, 1.1, 241), t, [0.0, 1.0]])
     for nu in range(5):
         ref = BSpline(t, np.eye(len(t) - p - 1), p, extrapolate=True)(u, nu=nu)
         np.testing.assert_allclose(_design(t, p, u, nu), ref, rtol=0, atol=1e-14 * max(1.0, np.abs(ref).max()))
+
+
+@pytest.mark.parametrize("disc", [js.Discretisation(n_control=20), js.Discretisation(n_control=24, kinks=(0.37,)),
+                                  js.Discretisation(n_control=20, grading=0.4),
+                                  js.Discretisation(n_control=28, extra_knots=(0.14, 0.141, 0.145, 0.16)),
+                                  js.Discretisation(n_control=30, grading=0.3, kinks=(0.6,), extra_knots=(0.2, 0.21))])
+def test_refinement_halves_every_span_and_its_prolongation_is_exact(disc):
+    """``refined`` (the error estimate's and the twist map's finer discretisation) halves every
+    knot span: its breakpoints are the coarse ones and their midpoints (the grading's smooth map
+    keeps the coarse breaks), kinks, jumps and extra knots with their multiplicities; and the
+    prolongation P reproduces every coarse spline exactly (knot insertion), checked with
+    scipy's B-splines at 2001 points."""
+    from scipy.interpolate import BSpline
+
+    from jaxstrip._basis import knot_layout
+    from jaxstrip._resolution import prolongation, refined
+
+    fine = refined(disc)
+    p = disc.degree
+    knots, bounds, _ = knot_layout(disc.n_control, p, disc.grading, disc.kinks, disc.jumps, disc.extra_knots)
+    fknots, fbounds, _ = knot_layout(fine.n_control, p, fine.grading, fine.kinks, fine.jumps, fine.extra_knots)
+    assert len(fbounds) == 2 * len(bounds) - 1
+    np.testing.assert_allclose(fbounds[::2], bounds, rtol=0, atol=1e-15)
+    for k in set(knots[p + 1:-p - 1]):
+        assert np.count_nonzero(fknots == k) == np.count_nonzero(knots == k)
+    c = np.sin(3.0 * np.arange(disc.n_control)) + np.arange(disc.n_control) / disc.n_control
+    u = np.linspace(0.0, 1.0, 2001)
+    coarse = BSpline(knots, c, p)(u)
+    refined_values = BSpline(fknots, prolongation(disc) @ c, p)(u)
+    np.testing.assert_allclose(refined_values, coarse, rtol=0, atol=1e-13)
 
 
 def test_wunderlich_width_term():

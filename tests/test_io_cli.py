@@ -84,6 +84,17 @@ def test_toml_round_trip(tmp_path):
     assert loaded_options == options
     assert [p.name for p in tmp_path.iterdir()] == ["scene.toml"]  # no temporary file left
 
+    # Every field of a Discretisation and a Model: graded, kinked and extra knots, the ribbon model.
+    options = {"discretisation": js.Discretisation(30, 5, 6, test_degree=4, grading=0.3, kinks=(0.4,), jumps=(0.7,),
+                                                   extra_knots=(0.2, 0.25)),
+               "model": js.Model(width_term="sadowsky", formulation="ribbon")}
+    js.save_scene(scene, path, options)
+    assert js.load_scene(path)[1] == options
+    text = path.read_text().replace("extra_knots = [0.2, 0.25]", 'extra_knots = [0.2, "x"]')
+    path.write_text(text)
+    with pytest.raises(js.InvalidSceneError, match=r"scene.toml: \[solver\] extra_knots must be a number, got 'x'$"):
+        js.load_scene(path)
+
     # Without options nothing is added, and the file needs no [solver] / [model].
     js.save_scene(scene, path)
     assert js.load_scene(path)[1] == {}

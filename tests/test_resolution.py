@@ -44,6 +44,24 @@ def test_estimate_is_the_error_measured_by_refinement(spatial_ladder):
         assert true_r / 1.5 < est_r < 1.5 * true_r, (n, est_r, true_r)
 
 
+def test_estimate_holds_on_extra_knots(spatial_ladder):
+    """On knots refined locally by extra simple knots (non-uniform spans; the refined
+    discretisation of the estimate halves every span, extra knots kept) the solve converges to
+    the reference's equilibrium, and the estimates agree with the errors measured against the
+    n = 40 reference to within a factor 1.5."""
+    scene, sols = spatial_ladder
+    ref = sols[40]
+    sol = js.solve(scene, discretisation=js.Discretisation(n_control=19, extra_knots=(0.1, 0.55, 0.8)))
+    assert sol.meta.problem.disc.extra_knots == (0.1, 0.55, 0.8)
+    true_e = abs(float(sol.energy) - float(ref.energy)) / abs(float(ref.energy))
+    R = _reactions(ref)
+    true_r = np.max(np.abs(_reactions(sol) - R)) / np.max(np.abs(R))
+    est_e, est_r = float(sol.stats["energy_error_estimate"]), float(sol.stats["reaction_error_estimate"])
+    assert 1e-10 < true_e < 1e-6 and true_r < 1e-6
+    assert true_e / 1.5 < est_e < 1.5 * true_e, (est_e, true_e)
+    assert true_r / 1.5 < est_r < 1.5 * true_r, (est_r, true_r)
+
+
 def test_unresolved_answers_are_refused(spatial_ladder):
     """At n_control 16 the reactions' estimated error exceeds the default accuracy: the solve
     refuses (RESULTS.unresolved, and SolveError with throw=True); a looser accuracy accepts the

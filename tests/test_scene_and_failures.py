@@ -65,6 +65,12 @@ def test_unknown_method_and_options():
         js.solve(scene, constraints="magic")
     with pytest.raises(js.InvalidSceneError, match="n_control must be"):
         js.Discretisation(n_control=5)
+    with pytest.raises(js.InvalidSceneError, match="extra_knots must be increasing arc lengths"):
+        js.Discretisation(extra_knots=(0.5, 0.2))
+    with pytest.raises(js.InvalidSceneError, match="extra_knots must be at other arc lengths than its kinks"):
+        js.Discretisation(n_control=30, kinks=(0.5,), extra_knots=(0.5,))
+    with pytest.raises(js.InvalidSceneError, match=r"n_control must be >= 9 for 5 breaks"):
+        js.Discretisation(n_control=8, degree=3, extra_knots=(0.1, 0.2, 0.3, 0.4, 0.5))
     with pytest.raises(js.InvalidSceneError, match="width_term"):
         js.Model(width_term="plate")
 
