@@ -36,11 +36,11 @@ __all__ = ["ClippedSolution", "solve_spans"]
 # How the per-span diagnostics combine into the strip's: summed, smallest, largest, all / any.
 _SUM = ("iterations", "continuation_stages", "homotopy_snaps", "solve_time_s", "potential", "refined_energy", "model_solves",
         "function_evaluations")
-_MIN = ("regularity_margin", "stability_eigenvalue", "hessian_min_eigenvalue")
+_MIN = ("regularity_margin", "stability_eigenvalue", "hessian_min_eigenvalue", "ribbon_convexity")
 _MAX = ("max_constraint_violation", "developability", "geodesic_curvature", "stretch", "speed_deviation",
         "clamp_closure", "end_pose_error", "width_gauge", "reaction_error_estimate", "isometry_residual",
         "hessian_condition", "reduced_condition", "clamp_jacobian_condition", "discretisation_error_estimate",
-        "width_term_estimate", "penalised_violation", "accuracy")
+        "width_term_estimate", "penalised_violation", "accuracy", "ribbon_twist_parameter")
 _ALL = ("converged", "stable", "model_tol_met")
 _ANY = ("singular",)
 

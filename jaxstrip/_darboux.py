@@ -389,13 +389,32 @@ class DarbouxProblem:
         if self.ribbon:
             # (Not developable: the ribbon stretches a little across its width; no rulings and
             # no edge of regression.)
-            return dict(out, regularity_margin=jnp.ones((), z.dtype))
+            return dict(out, regularity_margin=jnp.ones((), z.dtype), **self._ribbon_convexity(control, data))
         d0, d0p = self.check_fields(control[1])
         d = d0[:, None] * t + e
         dd = d0p[:, None] * t + d0[:, None] * dt + de
         dev = jnp.abs(jnp.einsum("mi,mi->m", t, jnp.cross(d, dd)))
         regularity = _regularity_variable(data, d0, d0p)
         return dict(out, developability=jnp.max(dev), regularity_margin=1.0 - jnp.max(jnp.abs(regularity)))
+
+    def _ribbon_convexity(self, control, data):
+        """The smallest eigenvalue of the ribbon density's Hessian in (kappa_n, tau_g) on the
+        check grid (units B L: W in B / L per unit s / L, the strains in 1 / L), where along the
+        strip (s / L) it is smallest, and lambda |tau_g| there.  Negative where a solution crosses
+        the density's non-convex ridge (near kappa_n = 0 at lambda |tau_g| above about 25): there the
+        one-dimensional model has no length scale that fixes the shape, and its discrete answers
+        keep changing under refinement."""
+        kn = self._at_points(self.check_basis[0], self.check_local[0], self.check_cols, control[0])
+        tg = self.check_fields(control[1])[0]
+        params = RibbonParams(data.stretching, data.nu)
+        H = jax.vmap(jax.hessian(lambda v: ribbon_density(v[0], v[1], data.kg0, params)))(jnp.stack([kn, tg], 1))
+        a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
+        low = 0.5 * (a + c) - jnp.sqrt(0.25 * (a - c) ** 2 + b * b)
+        i = jnp.argmin(low)
+        k = self.kinematics
+        grid = np.asarray(k.step_start)[k.sample_step] + np.asarray(k.sample_h)  # (the check grid, s / L)
+        return dict(ribbon_convexity=low[i], ribbon_convexity_at=jnp.asarray(grid)[i],
+                    ribbon_twist_parameter=jnp.abs(tg[i]) * data.stretching)
 
     def sampled_end_pose_error(self, F_end, x_end, data):
         """How far the sampled end (F_end, x_end) is from the end clamp (``_clamps.end_pose_error``):

@@ -148,6 +148,11 @@ class SolveStats(collections.abc.Mapping):
       clamp_closure, end_pose_error: the end conditions' residual and the sampled end's distance
         from the end clamp (L or rad).
       regularity_margin: 1 - max |x| of the regularity variable (0 at the edge of regression).
+      ribbon_convexity, ribbon_convexity_at, ribbon_twist_parameter: the regularised ribbon
+        model's smallest eigenvalue of its density's Hessian in (kappa_n, tau_g) along the strip
+        (units B L; negative: the answer crosses the density's non-convex ridge, where the
+        one-dimensional model has no mesh-independent answer), the arc length / L where it is
+        smallest, and lambda |tau_g| there.
       width_gauge: the local formulation's gauge residual.
     Resolution (``_resolution.py``):
       energy_error_estimate, reaction_error_estimate: a-posteriori estimates of the relative
@@ -197,6 +202,9 @@ class SolveStats(collections.abc.Mapping):
     clamp_closure: object = _NAN
     end_pose_error: object = _NAN
     regularity_margin: object = _NAN
+    ribbon_convexity: object = _NAN
+    ribbon_convexity_at: object = _NAN
+    ribbon_twist_parameter: object = _NAN
     width_gauge: object = _NAN
     energy_error_estimate: object = _NAN
     reaction_error_estimate: object = _NAN

@@ -196,10 +196,13 @@ def refinement(p: Plan, discretisation, init, sol) -> tuple[Discretisation, bool
     interpolated exactly).  Only where the discretisation was not chosen (neither
     ``discretisation=`` nor ``init=``), for concrete scenes: an unresolved answer whose estimate
     says the discretisation converges (below REFINE_BELOW), warm; a continuation that gave up on
-    the coarse discretisation (a boundary layer it cannot follow), cold."""
+    the coarse discretisation (a boundary layer it cannot follow), cold.  Not where the ribbon
+    model's answer crosses its density's non-convex ridge (``ribbon_convexity`` < 0)."""
     if discretisation is not None or init is not None or p.traced or p.driver == "ipopt":
         return None
     st = sol.stats
+    if float(st["ribbon_convexity"]) < 0:  # (no mesh-independent answer to refine towards: Solution.reason)
+        return None
     worst = max(float(st["energy_error_estimate"]), float(st["reaction_error_estimate"]))
     result = int(sol.result)
     if result == int(RESULTS.unresolved) and worst < REFINE_BELOW:

@@ -149,7 +149,16 @@ class Solution(_Equilibrium):
         r = np.asarray(self.result)
         if r.ndim:
             return [MESSAGES[RESULTS(int(x))] for x in r.ravel()]
-        return MESSAGES[RESULTS(int(r))]
+        message = MESSAGES[RESULTS(int(r))]
+        convexity = self.diagnostics.get("ribbon_convexity")
+        if int(r) == int(RESULTS.unresolved) and convexity is not None and float(convexity) < 0:
+            message += (f"; the ribbon density is not convex where this answer crosses it (at s = "
+                        f"{float(self.diagnostics['ribbon_convexity_at']):.3g} L, lambda |tau_g| = "
+                        f"{float(self.diagnostics['ribbon_twist_parameter']):.3g}): there the one-dimensional "
+                        "models have no mesh-independent answer (the ridge has no length scale in them: the discrete "
+                        "answers keep changing under refinement), so more control values will not resolve it; a "
+                        "narrower or thicker strip, or a plate model, is needed")
+        return message
 
     HESSIAN_STATS = HESSIAN_STATS
 

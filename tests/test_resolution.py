@@ -159,6 +159,46 @@ def test_default_solve_falls_back_to_the_ribbon_where_the_developable_answer_is_
 
 
 
+def _ribbon_W(k, t, lam, nu=0.3):
+    """Audoly & Neukirch's density W(k, t) (units B / L, strains in 1 / L) from the closed-form phi."""
+    return 0.5 * ((1 - nu**2) * k**2 + 2 * (1 - nu) * t**2 + 0.5 * lam**2 * (nu * k**2 + t**2) ** 2 * _phi(lam * k))
+
+
+def test_an_answer_across_the_ribbon_densitys_non_convex_ridge_is_refused_as_such():
+    """A wide strip (b = 0.1 L, lam = 33) between clamps twisted by 60 degrees: the ribbon model's
+    answer crosses the density's non-convex ridge at its twisted inflection point, where the
+    one-dimensional model has no length scale (its energies keep falling under refinement,
+    experiments/wide_strips.py).  The solve refuses it as unresolved and says so;
+    ``ribbon_convexity`` is the smallest eigenvalue of W's Hessian in (kappa_n, tau_g) along the
+    answer: checked against central differences of the closed-form density at the fields there.
+    The narrow strip's resolved ribbon answer (b = 0.03 L, 30 degrees) is convex everywhere."""
+    a = math.radians(60)
+    strip = js.Strip(length=1.0, width=0.1, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
+    scene = js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
+                     js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, math.cos(a), math.sin(a)]))
+    sol = js.solve(scene, model=RIBBON, throw=False)
+    st = sol.stats
+    assert int(sol.result) == int(js.RESULTS.unresolved) and "not convex" in sol.reason
+    assert float(st["ribbon_convexity"]) < -1.0
+    n_grid = 16 * (sol.meta.problem.disc.n_control - 5) + 1  # (the check grid: 16 points per span)
+    f = sol.fields(n_grid, allow_unconverged=True)
+    i = int(np.argmin(np.abs(np.asarray(f["s"]) - float(st["ribbon_convexity_at"]))))
+    assert abs(float(f["s"][i]) - float(st["ribbon_convexity_at"])) < 1e-12
+    k, t = float(f["kappa_n"][i]), float(f["tau_g"][i])
+    lam = math.sqrt(12 * (1 - 0.3**2)) * 0.1**2 / 1e-3
+    h = 1e-4
+    W = lambda x, y: _ribbon_W(x, y, lam)  # noqa: E731
+    H = np.array([[(W(k + h, t) - 2 * W(k, t) + W(k - h, t)) / h**2,
+                   (W(k + h, t + h) - W(k + h, t - h) - W(k - h, t + h) + W(k - h, t - h)) / (4 * h * h)],
+                  [0.0, (W(k, t + h) - 2 * W(k, t) + W(k, t - h)) / h**2]])
+    H[1, 0] = H[0, 1]
+    low = np.linalg.eigvalsh(H)[0]
+    assert abs(low - float(st["ribbon_convexity"])) <= 1e-4 * abs(low), (low, float(st["ribbon_convexity"]))
+    assert abs(lam * abs(t) - float(st["ribbon_twist_parameter"])) <= 1e-9 * lam * abs(t)
+    narrow = js.solve(_twisted(math.radians(30)), model=RIBBON)
+    assert narrow.converged and float(narrow.stats["ribbon_convexity"]) > 0
+
+
 def test_default_start_snaps_past_a_fold_of_its_homotopy():
     """Twisted clamps at 60 degrees: the homotopy from the fitted uniform state (an artificial
     path) runs into a fold, and the default solve snaps past it to another branch
