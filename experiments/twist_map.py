@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import time
 
@@ -66,6 +67,11 @@ def cell(a, s, w):
                n_control=int(st["n_control"]),
                energy=float(sol.energy) / B, energy_error_estimate=float(st["energy_error_estimate"]),
                reaction_error_estimate=float(st["reaction_error_estimate"]), stable=bool(st["stable"]))
+    # (A refusal because the ribbon model's answer crosses its density's non-convex ridge: the
+    # reason says so, with lambda |tau_g| there.)
+    ridge = re.search(r"not convex where this answer crosses it \(at s = ([^ ]+) L, lambda \|tau_g\| = ([^)]+)\)",
+                      st["model_reason"] + " " + sol.reason)
+    out["ribbon_nonconvex"] = None if ridge is None else float(ridge.group(2))
     if sol.converged:
         model = sol.meta.problem.model
         # (Warm-started from the answer, its fields interpolated exactly onto the finer splines:
@@ -137,14 +143,24 @@ def main(out_dir="docs"):
              f"and that an independent solve on the discretisation with every knot span halved changes the energy by at most {REFINEMENT_TOL:g}.",
              "",
              "![twist map](figures/twist_map.png)", "",
-             f"Of {n} cells: " + ", ".join(f"{counts[k]} {k}" for k in COLOURS) + ".", "",
-             "| width | shortening | twist | status | result | model | n_control | E L / B | energy error estimate | change under refinement |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"Of {n} cells: " + ", ".join(f"{counts[k]} {k}" for k in COLOURS) + ".", ""]
+    refused = [c for c in cells if not c["converged"]]
+    ridge = [c for c in refused if c.get("ribbon_nonconvex") is not None]
+    lines += [f"Of the {len(refused)} refused cells, {len(ridge)} are refused because the regularised ribbon model's "
+              "answer crosses its density's non-convex ridge (lambda |tau_g| there: "
+              + (f"{min(c['ribbon_nonconvex'] for c in ridge):.3g} to {max(c['ribbon_nonconvex'] for c in ridge):.3g}"
+                 if ridge else "—")
+              + "), where the one-dimensional models have no mesh-independent answer (docs/model.md, "
+              "`experiments/wide_strips.py`); the column *ridge* gives lambda |tau_g| for them.", "",
+              "| width | shortening | twist | status | result | model | n_control | E L / B | energy error estimate | "
+              "change under refinement | ridge |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cells:
         e = f"{c['energy']:.8g}" if c["converged"] else "—"
         ch = f"{c['refinement_change']:.1e}" if c.get("refined_converged") else "—"
+        r = f"{c['ribbon_nonconvex']:.3g}" if c.get("ribbon_nonconvex") is not None else "—"
         lines.append(f"| {c['width']:g} | {c['shortening']:g} | {c['twist']} | {status(c)} | {c['result']} | "
-                     f"{c['formulation']} | {c['n_control']} | {e} | {c['energy_error_estimate']:.1e} | {ch} |")
+                     f"{c['formulation']} | {c['n_control']} | {e} | {c['energy_error_estimate']:.1e} | {ch} | {r} |")
     _atomic_write_text(os.path.join(out_dir, "twist_map.md"), "\n".join(lines) + "\n")
     _atomic_write_text(os.path.join(out_dir, "twist_map.json"), json.dumps(cells, indent=1))
     print(counts)
