@@ -581,9 +581,9 @@ class Discretisation:
     ``degree``, so that the fields may have a corner there (``solve`` adds one at every interior
     point force); ``jumps``: multiplicity ``degree + 1``, so that they may jump (at every interior
     point moment).  ``extra_knots``: arc lengths / L of extra simple knots (the fields keep their
-    full smoothness there), for local refinement where the solution varies fast, for example
-    around a twisted inflection point (``refine_around``); each adds one control value to the
-    spans it splits.  Graded, extra knots and kinks: Darboux, ribbon and planar formulations.
+    full smoothness there), for local refinement where a solution varies fast at a known place;
+    each takes one of the n_control - degree spans (add one control value per knot to keep the
+    spans elsewhere).  Graded, extra knots and kinks: Darboux, ribbon and planar formulations.
     """
 
     n_control: int = 24
