@@ -185,7 +185,7 @@ def choose_model(scene: Scene, method: str, constraints: str, stationary: bool, 
     return Model(), "a 3D scene: the developable strip (Wunderlich energy)"
 
 
-# A refused default answer is refined once (``refinement``) when its estimated error is below this:
+# A refused default answer is refined (``refinement``) when its estimated error is below this:
 # the discretisation then converges and one halving of the spans gains a factor 2^-r (r ~ 13).
 REFINE_BELOW = 1e-2
 
@@ -210,6 +210,28 @@ def refinement(p: Plan, discretisation, init, sol) -> tuple[Discretisation, bool
     if result == int(RESULTS.continuation_failed):
         return refined(p.problem.disc), False
     return None
+
+
+# A second refinement only where the first cut the worst estimate by at least this factor (the
+# answer converges at the B-spline rate: each halving of the spans cuts a smooth answer's error
+# by 2^(p+1) = 64 at degree 5, 8 is well inside the asymptotic range).
+REFINE_RATE = 8.0
+
+
+def further_refinement(p: Plan, coarse, fine) -> tuple[Discretisation, bool] | None:
+    """After one refinement (``refinement``) whose answer ``fine`` (solved with plan ``p``) is still
+    unresolved: every span halved once more, warm from ``fine``, where the estimate fell by at
+    least REFINE_RATE from ``coarse``'s and the answer is not across the ribbon density's
+    non-convex ridge; else None."""
+    def worst(sol):
+        st = sol.stats
+        return max(float(st["energy_error_estimate"]), float(st["reaction_error_estimate"]))
+
+    if int(fine.result) != int(RESULTS.unresolved) or float(fine.stats["ribbon_convexity"]) < 0:
+        return None
+    if not worst(fine) * REFINE_RATE <= worst(coarse):  # (also False where an estimate is NaN)
+        return None
+    return refined(p.problem.disc), True
 
 
 def fallback_model(p: Plan, model: Model | None, init, discretisation, sol) -> Model | None:

@@ -20,7 +20,8 @@ from ._compile import ChainStart, jit as _jit, jit_chain as _jit_chain, outside_
 from ._diagnostics import EDGE_MARGIN, closure_tolerance, hessian_stats, hessian_stats_compiled
 from ._implicit import equilibrium, output_jacobians, with_jacobians
 from ._ipopt import solve_ipopt, uniform_start
-from ._plan import Plan, check_method, concrete_values, fallback_model, is_traced, make_formulation, plan, refinement
+from ._plan import (Plan, check_method, concrete_values, fallback_model, further_refinement, is_traced,
+                    make_formulation, plan, refinement)
 from ._planar import planar_equilibrium
 from ._problem import scene_data
 from ._resolution import DEFAULT_ACCURACY, error_estimate, refined, transfer
@@ -597,22 +598,25 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
     run_kw = dict(accuracy=accuracy, penalty=penalty, ipopt_options=ipopt_options)
 
     def attempt(p):
-        """Run the plan; an unresolved default answer is refined once (``_plan.refinement``)."""
+        """Run the plan; an unresolved default answer is refined (``_plan.refinement``), and once
+        more where the first refinement showed the B-spline rate (``_plan.further_refinement``)."""
         sol = run(p, scene, init, tol, throw=False, **run_kw)
         sol = dataclasses.replace(sol, meta=sol.meta.with_reason(p.model_reason))
         step = refinement(p, discretisation, init, sol)
-        if step is None:
-            return sol
-        fine, warm = step
-        start = sol if warm else None
-        q = plan(scene, init=start, tol=tol, estimate=estimate, **dict(options, model=p.problem.model,
-                                                                        discretisation=fine))
-        alt = run(q, scene, start, tol, throw=False, **run_kw)
-        if not alt.converged and not warm:
-            return sol
-        n0 = p.problem.disc.n_control
-        return dataclasses.replace(alt, meta=alt.meta.with_reason(
-            f"{p.model_reason}; refined from n_control={n0} (not resolved there) to {fine.n_control}"))
+        n0, coarse = p.problem.disc.n_control, sol
+        while step is not None:
+            fine, warm = step
+            start = coarse if warm else None
+            q = plan(scene, init=start, tol=tol, estimate=estimate, **dict(options, model=p.problem.model,
+                                                                            discretisation=fine))
+            alt = run(q, scene, start, tol, throw=False, **run_kw)
+            if not alt.converged and (not warm or coarse is not sol):
+                return coarse  # (a second refinement that fails: the first one's answer and its estimate)
+            alt = dataclasses.replace(alt, meta=alt.meta.with_reason(
+                f"{p.model_reason}; refined from n_control={n0} (not resolved there) to {fine.n_control}"))
+            step = further_refinement(q, coarse, alt) if coarse is sol else None
+            coarse = alt
+        return coarse
 
     p = plan(scene, init=init, tol=tol, estimate=estimate, **options)
     sol = attempt(p)

@@ -111,3 +111,29 @@ def test_stats_do_not_write_onto_the_solution():
     second = sol.stats  # the Hessian diagnostics are evaluated once, outside the Solution
     assert second.stability_eigenvalue is first.stability_eigenvalue
     assert float(second.hessian_condition) == float(first.hessian_condition)
+
+
+def test_a_second_refinement_only_where_the_first_showed_the_b_spline_rate():
+    """``further_refinement``: an answer still unresolved after one refinement is refined once more
+    (warm, every span halved again) only where its worst estimate fell by at least REFINE_RATE
+    from the coarse answer's, and not across the ribbon density's non-convex ridge."""
+
+    @dataclasses.dataclass
+    class Answer:  # (what the rule reads of a Solution)
+        result: int
+        stats: dict
+
+    def answer(result, energy, reaction, convexity=float("nan")):
+        return Answer(int(result), dict(energy_error_estimate=energy, reaction_error_estimate=reaction,
+                                        ribbon_convexity=convexity))
+
+    p = _plan.plan(examples.spatial(), discretisation=js.Discretisation(n_control=43))
+    U, ok = js.RESULTS.unresolved, js.RESULTS.successful
+    coarse = answer(U, 2.5e-5, 3.3e-4, 0.8)
+    step = _plan.further_refinement(p, coarse, answer(U, 1.1e-6, 2.5e-5, 0.8))  # (13x: the measured 15 deg cell)
+    assert step == (js.Discretisation(n_control=81), True)
+    assert _plan.further_refinement(p, coarse, answer(U, 1.1e-6, 1.0e-4, 0.8)) is None  # (3.3x)
+    assert _plan.further_refinement(p, coarse, answer(U, 1.1e-6, 2.5e-5, -20.0)) is None  # (across the ridge)
+    assert _plan.further_refinement(p, coarse, answer(ok, 1e-9, 1e-8)) is None  # (resolved)
+    assert _plan.further_refinement(p, coarse, answer(U, float("nan"), float("nan"))) is None
+    assert _plan.further_refinement(p, answer(U, 1e-3, 2e-3), answer(U, 1e-7, 2e-6)) == (js.Discretisation(n_control=81), True)
