@@ -22,7 +22,6 @@ same scene with b = 0.03 L (lambda = 3) at 30 degrees, whose ribbon answer is re
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
 
@@ -34,15 +33,9 @@ import numpy as np  # noqa: E402
 
 import jaxstrip as js  # noqa: E402
 from jaxstrip._resolution import refined  # noqa: E402
+from twist_map import scene  # noqa: E402  (the twist map's scene; this script's folder is on sys.path)
 
 RIBBON = js.Model(formulation="ribbon")
-
-
-def scene(a_deg, shortening, width, thickness=1e-3):
-    a = math.radians(a_deg)
-    strip = js.Strip(length=1.0, width=width, thickness=thickness, youngs_modulus=1e9, poisson_ratio=0.3)
-    return js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
-                    js.Clamp([1.0 - shortening, 0.0, 0.1], [1, 0, 0], [0, math.cos(a), math.sin(a)]))
 
 
 def thickness_path(sc, disc):
