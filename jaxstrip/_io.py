@@ -76,7 +76,8 @@ _POINT_KEYS = ("arc_length", "force")  # a PointLoad
 _CLIP_KEYS = ("arc_length",) + _CLAMP_KEYS  # a Clip
 _DISC_INTEGERS = ("n_control", "degree", "n_gauss", "test_degree")
 _DISC_LISTS = ("kinks", "jumps", "extra_knots")  # (arc lengths / L)
-_SOLVER_KEYS = ("method", "tolerance", "constraints") + _DISC_INTEGERS + ("grading",) + _DISC_LISTS
+_DISC_KEYS = _DISC_INTEGERS + ("grading",) + _DISC_LISTS  # (a Discretisation's fields)
+_SOLVER_KEYS = ("method", "tolerance", "constraints") + _DISC_KEYS
 _MODEL_KEYS = ("width_term", "clamp_ruling", "formulation")
 _TABLES = {
     "strip": _STRIP_REQUIRED + _STRIP_OPTIONAL,
@@ -288,7 +289,7 @@ def scene_from_dict(doc: dict):
                 raise InvalidSceneError(
                     f"[solver] constraints must be one of {', '.join(constraints)}, got {c!r}")
             options["constraints"] = c
-        disc = {k: solver[k] for k in _DISC_INTEGERS + ("grading",) + _DISC_LISTS if k in solver}
+        disc = {k: solver[k] for k in _DISC_KEYS if k in solver}
         if disc:
             for k, v in disc.items():
                 if k in _DISC_INTEGERS and (not isinstance(v, int) or isinstance(v, bool)):

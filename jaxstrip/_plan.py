@@ -200,12 +200,10 @@ def refinement(p: Plan, discretisation, init, sol) -> tuple[Discretisation, bool
     model's answer crosses its density's non-convex ridge (``ribbon_convexity`` < 0)."""
     if discretisation is not None or init is not None or p.traced or p.driver == "ipopt":
         return None
-    st = sol.stats
-    if float(st["ribbon_convexity"]) < 0:  # (no mesh-independent answer to refine towards: Solution.reason)
+    if float(sol.stats["ribbon_convexity"]) < 0:  # (no mesh-independent answer to refine towards: Solution.reason)
         return None
-    worst = max(float(st["energy_error_estimate"]), float(st["reaction_error_estimate"]))
     result = int(sol.result)
-    if result == int(RESULTS.unresolved) and worst < REFINE_BELOW:
+    if result == int(RESULTS.unresolved) and _worst_estimate(sol) < REFINE_BELOW:
         return refined(p.problem.disc), True
     if result == int(RESULTS.continuation_failed):
         return refined(p.problem.disc), False
@@ -223,15 +221,17 @@ def further_refinement(p: Plan, coarse, fine) -> tuple[Discretisation, bool] | N
     unresolved: every span halved once more, warm from ``fine``, where the estimate fell by at
     least REFINE_RATE from ``coarse``'s and the answer is not across the ribbon density's
     non-convex ridge; else None."""
-    def worst(sol):
-        st = sol.stats
-        return max(float(st["energy_error_estimate"]), float(st["reaction_error_estimate"]))
-
     if int(fine.result) != int(RESULTS.unresolved) or float(fine.stats["ribbon_convexity"]) < 0:
         return None
-    if not worst(fine) * REFINE_RATE <= worst(coarse):  # (also False where an estimate is NaN)
+    if not _worst_estimate(fine) * REFINE_RATE <= _worst_estimate(coarse):  # (also False where one is NaN)
         return None
     return refined(p.problem.disc), True
+
+
+def _worst_estimate(sol) -> float:
+    """The larger of an answer's estimated relative errors of the energy and the reactions."""
+    st = sol.stats
+    return max(float(st["energy_error_estimate"]), float(st["reaction_error_estimate"]))
 
 
 def fallback_model(p: Plan, model: Model | None, init, discretisation, sol) -> Model | None:

@@ -602,21 +602,28 @@ def solve(scene: Scene, method: str = "newton", init: Solution | None = None, *,
         more where the first refinement showed the B-spline rate (``_plan.further_refinement``)."""
         sol = run(p, scene, init, tol, throw=False, **run_kw)
         sol = dataclasses.replace(sol, meta=sol.meta.with_reason(p.model_reason))
-        step = refinement(p, discretisation, init, sol)
-        n0, coarse = p.problem.disc.n_control, sol
-        while step is not None:
+
+        def refine(step, coarse):
             fine, warm = step
             start = coarse if warm else None
             q = plan(scene, init=start, tol=tol, estimate=estimate, **dict(options, model=p.problem.model,
                                                                             discretisation=fine))
             alt = run(q, scene, start, tol, throw=False, **run_kw)
-            if not alt.converged and (not warm or coarse is not sol):
-                return coarse  # (a second refinement that fails: the first one's answer and its estimate)
-            alt = dataclasses.replace(alt, meta=alt.meta.with_reason(
-                f"{p.model_reason}; refined from n_control={n0} (not resolved there) to {fine.n_control}"))
-            step = further_refinement(q, coarse, alt) if coarse is sol else None
-            coarse = alt
-        return coarse
+            return q, dataclasses.replace(alt, meta=alt.meta.with_reason(
+                f"{p.model_reason}; refined from n_control={p.problem.disc.n_control} (not resolved there) "
+                f"to {fine.n_control}"))
+
+        step = refinement(p, discretisation, init, sol)
+        if step is None:
+            return sol
+        q, alt = refine(step, sol)
+        if not alt.converged and not step[1]:
+            return sol
+        again = further_refinement(q, sol, alt)
+        if again is None:
+            return alt
+        _, finer = refine(again, alt)
+        return finer if finer.converged else alt  # (a second refinement that fails: the first one's answer)
 
     p = plan(scene, init=init, tol=tol, estimate=estimate, **options)
     sol = attempt(p)

@@ -81,8 +81,8 @@ def test_unresolved_answers_are_refused(spatial_ladder):
     assert sols[24].converged and float(sols[24].stats["accuracy"]) == 1e-6
 
 
-def _twisted(a, thickness=1e-3):
-    strip = js.Strip(length=1.0, width=0.03, thickness=thickness, youngs_modulus=1e9, poisson_ratio=0.3)
+def _twisted(a, thickness=1e-3, width=0.03):
+    strip = js.Strip(length=1.0, width=width, thickness=thickness, youngs_modulus=1e9, poisson_ratio=0.3)
     return js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
                     js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, math.cos(a), math.sin(a)]))
 
@@ -172,11 +172,7 @@ def test_an_answer_across_the_ribbon_densitys_non_convex_ridge_is_refused_as_suc
     ``ribbon_convexity`` is the smallest eigenvalue of W's Hessian in (kappa_n, tau_g) along the
     answer: checked against central differences of the closed-form density at the fields there.
     The narrow strip's resolved ribbon answer (b = 0.03 L, 30 degrees) is convex everywhere."""
-    a = math.radians(60)
-    strip = js.Strip(length=1.0, width=0.1, thickness=1e-3, youngs_modulus=1e9, poisson_ratio=0.3)
-    scene = js.Scene(strip, js.Clamp([0, 0, 0], [1, 0, 0], [0, 1, 0]),
-                     js.Clamp([0.8, 0, 0.1], [1, 0, 0], [0, math.cos(a), math.sin(a)]))
-    sol = js.solve(scene, model=RIBBON, throw=False)
+    sol = js.solve(_twisted(math.radians(60), width=0.1), model=RIBBON, throw=False)
     st = sol.stats
     assert int(sol.result) == int(js.RESULTS.unresolved) and "not convex" in sol.reason
     assert float(st["ribbon_convexity"]) < -1.0
