@@ -595,12 +595,11 @@ class DarbouxProblem:
         the KKT step is the SQP step at lam, quadratically convergent as lam -> lam*.
 
         The end conditions' part comes from ``end_derivatives`` (the second variation of the
-        product of step transforms, assembled from per-step blocks; a third of the cost of autodiff
+        product of step transforms, assembled from per-span blocks; a third of the cost of autodiff
         through the integrator, experiments/hessian_benchmark.py); the energy's from autodiff of
-        its local density."""
-        _, C, Hc = self.end_derivatives(z, data, lam)
-        H = self._energy_derivatives(z, data)[1] + Hc + self._load_derivatives(z, data)[1]
-        return H + mu * (C.T @ C), C
+        its local density, in the same span blocks."""
+        _, C, H = self.end_derivatives(z, data, lam, span_blocks=self._energy_blocks(z, data, interleaved=False))
+        return H + self._load_derivatives(z, data)[1] + mu * (C.T @ C), C
 
     def autodiff_hessian_and_jacobian(self, z, data, lam, mu):
         """``hessian_and_jacobian`` by plain autodiff through the integrator (the reference the
@@ -628,16 +627,20 @@ class DarbouxProblem:
         (a zero row for a clamped value)."""
         return self.kinematics.step_selection(self.free_full)
 
-    def end_derivatives(self, z, data, lam, mu=None):
+    def end_derivatives(self, z, data, lam, mu=None, span_blocks=None):
         """The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
         lam . c + load potential (n_free, n_free) (with mu also the end part's gradient), from the
         second variation of the product of step transforms (``Kinematics.end_derivatives``, with
-        the end conditions in the end pose, ``_end_conditions``)."""
+        the end conditions in the end pose, ``_end_conditions``); ``span_blocks``: per-span
+        blocks added to the Hessian (``Kinematics.assemble``)."""
         if self.loads.free_end and not self.loads.tip:  # (no end conditions, no load on the end pose)
             N = self.n_free
-            out = (jnp.zeros((0,), z.dtype), jnp.zeros((0, N), z.dtype), jnp.zeros((N, N), z.dtype))
+            H = (jnp.zeros((N, N), z.dtype) if span_blocks is None
+                 else self.kinematics.assemble(span_blocks, self.free_full))
+            out = (jnp.zeros((0,), z.dtype), jnp.zeros((0, N), z.dtype), H)
             return out if mu is None else out + (jnp.zeros((N,), z.dtype),)
-        return self.kinematics.end_derivatives(self.expand(z), data, self._end_conditions, self.free_full, lam, mu)
+        return self.kinematics.end_derivatives(self.expand(z), data, self._end_conditions, self.free_full, lam, mu,
+                                               span_blocks)
 
     def _end_pieces(self, z, data, lam, mu):
         """The per-step pieces of ``end_derivatives`` (``Kinematics._end_pieces``)."""
@@ -694,17 +697,23 @@ class DarbouxProblem:
         g = jax.grad(self.energy)(z, data) + lay.to_free(e["g_twist"] @ J)
         return g, e["c"], H, C
 
-    def _energy_blocks(self, z, data):
-        """Per-span Hessian blocks (N_s, 2q, 2q), interleaved, of the energy and the ruling
-        regularisation: per Gauss point 3 x 3 Hessians in (kappa_n, d0, d0') through the local
-        basis values (element assembly)."""
+    def _energy_blocks(self, z, data, interleaved=True, hp=None):
+        """Per-span Hessian blocks (N_s, 2q, 2q) of the energy and the ruling regularisation: per
+        Gauss point 3 x 3 Hessians in (kappa_n, d0, d0') (``hp``, computed when not given)
+        through the local basis values (element assembly).  In each span's values interleaved
+        (2 r + field, ``_structured``) or, with ``interleaved=False``, [kappa_n (q), d0 (q)]
+        (``Kinematics.assemble``)."""
         b = self.basis
         q = b.degree + 1
-        hp = self._point_derivatives(z, data)[1]  # (Q, 3, 3)
+        if hp is None:
+            hp = self._point_derivatives(z, data)[1]  # (Q, 3, 3)
         B0, B1 = jnp.asarray(b.local[0]), jnp.asarray(b.local[1])
         zq = jnp.zeros_like(B0)
-        inter = lambda u, v: jnp.stack([u, v], axis=2).reshape(u.shape[0], 2 * q)  # noqa: E731
-        M = jnp.stack([inter(B0, zq), inter(zq, B0), inter(zq, B1)], axis=1)  # (Q, 3, 2q)
+        if interleaved:
+            pair = lambda u, v: jnp.stack([u, v], axis=2).reshape(u.shape[0], 2 * q)  # noqa: E731
+        else:
+            pair = lambda u, v: jnp.concatenate([u, v], axis=1)  # noqa: E731
+        M = jnp.stack([pair(B0, zq), pair(zq, B0), pair(zq, B1)], axis=1)  # (Q, 3, 2q)
         blocks = jnp.einsum("g,gia,gij,gjb->gab", jnp.asarray(b.weight), M, hp, M)
         return blocks.reshape(b.n_elem, b.n_gauss, 2 * q, 2 * q).sum(axis=1)
 
@@ -712,11 +721,12 @@ class DarbouxProblem:
         """What a Newton iteration needs in one pass: the gradient of ``objective`` (where the
         strip is regular), the end conditions c, ``hessian_and_jacobian``'s H and C.  The end
         conditions' gradient comes from their Jacobian, so nothing is differentiated through
-        the integrator."""
-        c, C, Hc, g_end = self.end_derivatives(z, data, lam, mu)
-        gE, HE = self._energy_derivatives(z, data)
+        the integrator; the energy's Hessian is assembled per knot span together with the end
+        conditions' span blocks (``Kinematics.end_derivatives``)."""
+        gE, blocks = self._energy_gradient_and_blocks(z, data)
+        c, C, H, g_end = self.end_derivatives(z, data, lam, mu, span_blocks=blocks)
         gL, HL = self._load_derivatives(z, data)
-        return gE + g_end + gL, c, HE + Hc + HL + mu * (C.T @ C), C
+        return gE + g_end + gL, c, H + HL + mu * (C.T @ C), C
 
     def _load_derivatives(self, z, data):
         """Gradient and Hessian of ``distributed_potential`` (zeros without loads along the
@@ -757,26 +767,29 @@ class DarbouxProblem:
         return nodes, leaves
 
     def _energy_derivatives(self, z, data):
-        """Gradient and (dense) Hessian of ``energy`` in the free unknowns, assembled from the
-        per-Gauss-point gradients and 3 x 3 Hessians in (kappa_n, d0, d0') through the dense
-        basis rows M_g (3, n_free): g = sum_g w_g M_g^T grad f_g, H = sum_g w_g M_g^T hess f_g M_g
-        (element assembly; about half the time of autodiff through the basis contraction).  With
-        the local basis (large n) autodiff, which stays O(n) in memory."""
+        """Gradient and (dense) Hessian of ``energy`` in the free unknowns
+        (``_energy_gradient_and_blocks``, the blocks assembled)."""
+        g, blocks = self._energy_gradient_and_blocks(z, data)
+        return g, self.kinematics.assemble(blocks, self.free_full)
+
+    def _energy_gradient_and_blocks(self, z, data):
+        """Gradient of ``energy`` in the free unknowns and its Hessian as per-span blocks
+        (``_energy_blocks`` in [kappa_n, d0] order), from the per-Gauss-point gradients and 3 x 3
+        Hessians in (kappa_n, d0, d0'): g = sum_g w_g M_g^T grad f_g through the dense basis rows
+        M_g (3, n_free) (with the local basis, large n, reverse mode, which stays O(n))."""
+        gp, hp = self._point_derivatives(z, data)
+        blocks = self._energy_blocks(z, data, interleaved=False, hp=hp)
         if self.local_basis:
-            return jax.grad(self.energy)(z, data), jax.hessian(self.energy)(z, data)
+            return jax.grad(self.energy)(z, data), blocks
         b = self.basis
         n = self.n
         B0, B1 = np.asarray(b.values[0]), np.asarray(b.values[1])
         Q = B0.shape[0]
         M = np.zeros((Q, 3, 2 * n))
         M[:, 0, :n], M[:, 1, n:], M[:, 2, n:] = B0, B0, B1
-        M = jnp.asarray(M[:, :, np.asarray(self.free_full)])
-        gp, hp = self._point_derivatives(z, data)
+        M = jnp.asarray(M[:, :, np.asarray(self.free_full)].reshape(3 * Q, -1))
         w = jnp.asarray(b.weight)
-        Mf = M.reshape(3 * Q, -1)
-        g = Mf.T @ (w[:, None] * gp).reshape(-1)
-        H = Mf.T @ jnp.einsum("gij,gjb->gib", w[:, None, None] * hp, M).reshape(3 * Q, -1)
-        return g, H
+        return M.T @ (w[:, None] * gp).reshape(-1), blocks
 
     def _point_derivatives(self, z, data):
         """Gradients (Q, 3) and Hessians (Q, 3, 3) of the energy density plus the ruling

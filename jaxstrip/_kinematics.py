@@ -379,12 +379,33 @@ class Kinematics:
         S[np.arange(N)[:, None], np.arange(ycols.shape[1])[None, :], ycols] = 1.0
         return S[:, :, np.asarray(free_full)]
 
-    def end_derivatives(self, control, data, psi, free_full, lam, mu=None):
+    @property
+    def span_cols(self):
+        """(N_s, p + 1): the control values of each knot span (its steps' ``step_cols``; every
+        span has ``substeps`` steps)."""
+        return self.step_cols[:: self.substeps]
+
+    def span_selection(self, free_full):
+        """``step_selection`` of each knot span's steps (N_s, 2q, n_free): the steps of a span
+        share their controls."""
+        return self.step_selection(free_full)[:: self.substeps]
+
+    def assemble(self, blocks, free_full):
+        """The dense matrix (n_free, n_free) sum_J S_J^T L_J S_J of per-span blocks L_J
+        (N_s, 2q, 2q) in the spans' controls y_J ([kappa_n (q), second field (q)] order), S_J the
+        span's one-hot selection (``span_selection``): two contractions (dots), not scatter-adds
+        (slow on CPU), of N_s 2q rows (not one per step or quadrature point)."""
+        S = jnp.asarray(self.span_selection(free_full))
+        return jnp.einsum("jam,jak->mk", S, jnp.einsum("jab,jbk->jak", blocks, S))
+
+    def end_derivatives(self, control, data, psi, free_full, lam, mu=None, span_blocks=None):
         r"""The end conditions c (m,), their Jacobian C (m, n_free) and the Hessian of
         lam . c + load potential (n_free, n_free), without differentiating through the product
         of the N step transforms.  ``psi(G, data) -> (c, load)``: the end conditions and the
         load potential as functions of the end pose G (4 x 4, in the start clamp's axes);
-        ``free_full``: the free unknowns' indices in the full controls (``step_selection``).
+        ``free_full``: the free unknowns' indices in the full controls (``step_selection``);
+        ``span_blocks``: further per-span Hessian blocks (N_s, 2q, 2q) added to the result (the
+        energy's, ``assemble``' order), assembled with the end conditions' own.
 
         The end pose is G = T_1 ... T_N, each T_j = exp(Omega_j) depending only on the 2 (p + 1)
         control values y_j of its knot span.  With the body velocities u_j = vee(T_j^{-1} dT_j)
@@ -397,26 +418,39 @@ class Kinematics:
 
         W_j = (T_1..T_{j-1})^T W S_{j+1}^T, J = sum_j eta_j (scattered into the unknowns).  The
         first two terms are psi's first derivative along the second variation of G: one small
-        autodiff Hessian per step, and sum_k K_k^T Q eta_k (+ transpose) with the prefix sums
-        K_k = sum_{j<k} eta_j and Q_pq = <G^T W, hat(e_p) hat(e_q)> (6 x 6).  The last is psi's
-        own curvature in the end pose (the rotational conditions are not affine in G).  O(N n)
-        work instead of n passes of forward mode over the whole integrator.  With mu also the
-        gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in the
-        unknowns."""
+        autodiff Hessian per step, and the pairs j < k through Q_pq = <G^T W, hat(e_p) hat(e_q)>
+        (6 x 6).  The steps of a knot span share its controls, so both are gathered per span
+        first: the span's own blocks sum_j d^2 <W_j, T_j> plus its pairs of substeps, and for
+        pairs in different spans J < K the span velocities E_J = sum_{j in J} eta_j with their
+        prefix sums P_K = sum_{J<K} E_J (``_structured``'s form, written out).  The last term is
+        psi's own curvature in the end pose (the rotational conditions are not affine in G).
+        O(N n) work instead of n passes of forward mode over the whole integrator.  With mu also
+        the gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in
+        the unknowns."""
         e = self._end_pieces(control, data, psi, lam, mu)
-        eta = e["eta"]
-        # Each step's controls y_j among the free unknowns: a constant one-hot S_j (2q, n_free), so
+        q2 = e["eta"].shape[-1]
+        eta = e["eta"].reshape(-1, self.substeps, 6, q2)  # (N_s, substeps, 6, 2q)
+        Q = e["Q"]
+        # A span's own blocks: its steps' second variations, and the pairs of its substeps a < b.
+        pre = jnp.cumsum(eta, axis=1) - eta
+        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, Q, eta)
+        local = jnp.sum(e["hj"].reshape(-1, self.substeps, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
+        if span_blocks is not None:
+            local = local + span_blocks
+        # Each span's controls among the free unknowns: a constant one-hot S_J (2q, n_free), so
         # that scattering and assembling are contractions (dots), not scatter-adds (slow on CPU).
-        S = jnp.asarray(self.step_selection(free_full))
-        Js = jnp.einsum("npa,nam->npm", eta, S)  # (N, 6, n_free)
+        S = jnp.asarray(self.span_selection(free_full))
+        E = jnp.sum(eta, axis=1)  # (N_s, 6, 2q): the spans' velocities in the end frame
+        Js = jnp.einsum("jpa,jam->jpm", E, S)  # (N_s, 6, n_free)
         J = jnp.sum(Js, axis=0)  # the Jacobian of G in end axes
         C = e["A"] @ J
-        H = jnp.einsum("nam,nak->mk", S, jnp.einsum("nab,nbk->nak", e["hj"], S))
-        # Cross terms j < k.
-        K = jnp.cumsum(Js, axis=0) - Js
-        M = jnp.einsum("npc,pq,nqa->nca", K, e["Q"], eta)  # (N, n_free, 2q)
-        X = jnp.einsum("nca,nak->ck", M, S)
-        H = H + X + X.T + J.T @ e["Sg"] @ J
+        # Pairs of steps in different spans J < K: X = sum_K P_K^T Q E_K S_K.
+        P = jnp.cumsum(Js, axis=0) - Js
+        M = jnp.einsum("jpc,pq,jqa->jac", P, Q, E)  # (N_s, 2q, n_free)
+        # sum_J S_J^T L_J S_J + X + X^T = Z + Z^T with Z = sum_J S_J^T (L_J S_J / 2 + M_J): one
+        # contraction (the blocks L_J are symmetric).
+        Z = jnp.einsum("jam,jak->mk", S, 0.5 * jnp.einsum("jab,jbk->jak", local, S) + M)
+        H = Z + Z.T + J.T @ e["Sg"] @ J
         if mu is None:
             return e["c"], C, H
         return e["c"], C, H, e["g_twist"] @ J
