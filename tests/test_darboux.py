@@ -412,20 +412,28 @@ def test_darboux_derivatives_match_finite_differences():
 
 # (Fixed rulings and load control, a compilation of the autodiff reference each, in the slow set:
 # the default run keeps the free clamped case, which has every term but the load potential's.)
-@pytest.mark.parametrize("clamp_ruling,loaded", [("free", False), pytest.param("fixed", False, marks=pytest.mark.slow),
-                                                  pytest.param("free", True, marks=pytest.mark.slow)])
-def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded):
-    """The solver's Hessian of the Lagrangian (end conditions assembled from per-step blocks and
-    prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the whole
-    integrator to round-off, with the end Jacobian and conditions; on a curved band (kg0 != 0),
-    with fixed clamp rulings, and under load control (the load potential's curvature)."""
+# (Graded knots with a kink and an extra knot: spans of unequal length whose control values do
+# not follow one another at the kink, where the per-span assembly must still find each span's.)
+_NONUNIFORM = js.Discretisation(12, grading=0.4, kinks=(0.5,), extra_knots=(0.3,))
+
+
+@pytest.mark.parametrize("clamp_ruling,loaded,disc", [
+    ("free", False, js.Discretisation(9)), pytest.param("fixed", False, js.Discretisation(9), marks=pytest.mark.slow),
+    pytest.param("free", True, js.Discretisation(9), marks=pytest.mark.slow),
+    pytest.param("free", False, _NONUNIFORM, marks=pytest.mark.slow)])
+def test_structured_end_hessian_equals_autodiff(clamp_ruling, loaded, disc):
+    """The solver's Hessian of the Lagrangian (end conditions and energy assembled from per-span
+    blocks and prefix sums, ``DarbouxProblem.end_derivatives``) equals plain autodiff through the
+    whole integrator to round-off, with the end Jacobian and conditions; on a curved band
+    (kg0 != 0), with fixed clamp rulings, under load control (the load potential's curvature) and
+    on graded knots with a kink and an extra knot."""
     scene = examples.curved()
     if loaded:
         scene = dataclasses.replace(scene, end_force=np.array([0.4, -0.3, 0.2]))
     data = scene_data(scene)
     # 9 control values (4 knot spans, 16 steps): the prefix sums span several steps, and the
     # autodiff reference through the integrator compiles in half the time of 12.
-    P = make_darboux_problem(js.Discretisation(9), js.Model(clamp_ruling=clamp_ruling), loaded=loaded)
+    P = make_darboux_problem(disc, js.Model(clamp_ruling=clamp_ruling), loaded=loaded)
     rng = np.random.default_rng(5)
     z = jnp.asarray(np.concatenate([0.6 + 0.3 * rng.standard_normal(P.n), 0.1 * rng.standard_normal(P.n_free - P.n)]))
     lam = jnp.asarray(rng.standard_normal(P.n_constraints))
