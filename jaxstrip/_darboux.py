@@ -679,19 +679,12 @@ class DarbouxProblem:
         SpanHessian equals ``derivatives``' H (tests/test_structured.py)."""
         q = self.disc.degree + 1
         e = self._end_pieces(z, data, lam, mu)
-        sub, ns = self.substeps, self.basis.n_elem
+        local, E = self.kinematics.span_pieces(e)
         # Problem-local [kappa_n (q), d0 (q)] -> interleaved (2 r + field) within a span.
         perm = np.ravel(np.stack([np.arange(q), q + np.arange(q)], axis=1))
-        eta = e["eta"][:, :, perm].reshape(ns, sub, 6, 2 * q)
-        hj = e["hj"][:, perm][:, :, perm].reshape(ns, sub, 2 * q, 2 * q)
-        Q = e["Q"]
-        # A span's steps: their own blocks, and the cross terms between its substeps a < b.
-        pre = jnp.cumsum(eta, axis=1) - eta
-        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, Q, eta)
-        local = jnp.sum(hj, axis=1) + within + jnp.swapaxes(within, 1, 2) + self._energy_blocks(z, data)
-        E = jnp.sum(eta, axis=1)
+        local = local[:, perm][:, :, perm] + self._energy_blocks(z, data)
         lay = self.layout()
-        H = SpanHessian.build(lay, local, E, Q, e["Sg"] + mu * (e["A"].T @ e["A"]))
+        H = SpanHessian.build(lay, local, E[:, :, perm], e["Q"], e["Sg"] + mu * (e["A"].T @ e["A"]))
         J = H.end_jacobian()  # (6, 2n) interleaved
         C = lay.to_free((e["A"] @ J).T).T
         g = jax.grad(self.energy)(z, data) + lay.to_free(e["g_twist"] @ J)

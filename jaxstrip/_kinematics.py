@@ -428,19 +428,13 @@ class Kinematics:
         the gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in
         the unknowns."""
         e = self._end_pieces(control, data, psi, lam, mu)
-        q2 = e["eta"].shape[-1]
-        eta = e["eta"].reshape(-1, self.substeps, 6, q2)  # (N_s, substeps, 6, 2q)
         Q = e["Q"]
-        # A span's own blocks: its steps' second variations, and the pairs of its substeps a < b.
-        pre = jnp.cumsum(eta, axis=1) - eta
-        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, Q, eta)
-        local = jnp.sum(e["hj"].reshape(-1, self.substeps, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
+        local, E = self.span_pieces(e)
         if span_blocks is not None:
             local = local + span_blocks
         # Each span's controls among the free unknowns: a constant one-hot S_J (2q, n_free), so
         # that scattering and assembling are contractions (dots), not scatter-adds (slow on CPU).
         S = jnp.asarray(self.span_selection(free_full))
-        E = jnp.sum(eta, axis=1)  # (N_s, 6, 2q): the spans' velocities in the end frame
         Js = jnp.einsum("jpa,jam->jpm", E, S)  # (N_s, 6, n_free)
         J = jnp.sum(Js, axis=0)  # the Jacobian of G in end axes
         C = e["A"] @ J
@@ -454,6 +448,18 @@ class Kinematics:
         if mu is None:
             return e["c"], C, H
         return e["c"], C, H, e["g_twist"] @ J
+
+    def span_pieces(self, e):
+        """The per-span form of ``_end_pieces``' per-step second variation ``e``: each span's own
+        blocks (N_s, 2q, 2q), its steps' second variations and the pairs of its substeps a < b,
+        and the spans' velocities in the end frame E_J = sum_{j in J} eta_j (N_s, 6, 2q), in the
+        span's [kappa_n (q), second field (q)] order (``end_derivatives``)."""
+        q2 = e["eta"].shape[-1]
+        eta = e["eta"].reshape(-1, self.substeps, 6, q2)  # (N_s, substeps, 6, 2q)
+        pre = jnp.cumsum(eta, axis=1) - eta
+        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, e["Q"], eta)
+        local = jnp.sum(e["hj"].reshape(-1, self.substeps, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
+        return local, jnp.sum(eta, axis=1)
 
     def _end_pieces(self, control, data, psi, lam, mu):
         """The per-step pieces of ``end_derivatives`` (its docstring has the formulas) for the end
