@@ -167,8 +167,11 @@ class DarbouxProblem:
     @property
     def supports_structured(self):
         # (The loads' second variation couples the steps through the suffix sums of their
-        # weights, a coupling that varies along the strip, where SpanHessian's is one matrix.)
-        return not (self.loads.distributed or self.loads.tip or self.loads.points)
+        # weights, a coupling that varies along the strip, where SpanHessian's is one matrix.
+        # SpanHessian's layout has span J start at control value J: a kink or a jump, a knot of
+        # multiplicity p or p + 1, makes the spans' starts skip values.)
+        return not (self.loads.distributed or self.loads.tip or self.loads.points or self.disc.kinks
+                    or self.disc.jumps)
     # Intrinsic unknowns (kappa_n, d0): isometric by construction, the end clamp's conditions are
     # all the constraints.
     intrinsic = True

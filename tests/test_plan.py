@@ -24,6 +24,8 @@ def test_plan_routes():
     assert (p.problem.formulation, p.driver) == ("darboux", "general")
     assert not p.opts.structured
     assert _plan.plan(spatial, discretisation=js.Discretisation(n_control=48)).opts.structured
+    # (The structured Hessian's layout has consecutive span starts: not with a kink.)
+    assert not _plan.plan(spatial, discretisation=js.Discretisation(n_control=48, kinks=(0.5,))).opts.structured
     assert _plan.plan(spatial, "ipopt").driver == "ipopt"
     assert _plan.plan(spatial, model=js.Model(formulation="local")).problem.formulation == "local"
     # A traced planar scene keeps the full model (derivatives out of the plane are the full model's).
