@@ -4,7 +4,7 @@
 
   one pass          ``DarbouxProblem.derivatives`` (the default): gradient, end conditions, Hessian
                     and Jacobian together, the end conditions' second variation assembled from
-                    per-step blocks and prefix sums (``end_derivatives``), the gradient from the
+                    per-span blocks and prefix sums (``end_derivatives``), the gradient from the
                     end Jacobian
   structured H      the same Hessian, but the gradient and end conditions by autodiff
   autodiff          ``jax.hessian`` of the Lagrangian through the whole integrator

@@ -823,7 +823,7 @@ class DarbouxProblem:
         return x, mult / self.constraint_weights()
 
     def _ipopt_hessian(self, z, data, mu, lam, sigma):
-        # The Newton solver's structured second variation of the end conditions (per-step blocks
+        # The Newton solver's structured second variation of the end conditions (per-span blocks
         # and prefix sums) instead of autodiff through the integrator: the same matrix, 3x cheaper.
         return (sigma * (jax.hessian(self.energy)(z, data) + self._load_derivatives(z, data)[1])
                 + self.end_derivatives(z, data, lam)[2])

@@ -25,8 +25,8 @@ The end pose G = T_1 ... T_N depends on the unknowns and the reference curvature
 the clamp poses.  ``Kinematics.end_derivatives`` gives the first and second variation of a
 function psi(G) of it (the end conditions and the load potential, passed in) without
 differentiating through the product: each T_j depends only on the 2 (p + 1) control values of
-its knot span, and the second variation is assembled from per-step blocks, prefix sums of the
-steps' velocities carried to the end frame and psi's own curvature in G.
+its knot span, and the second variation is assembled from per-step blocks gathered per knot span,
+prefix sums of the spans' velocities carried to the end frame and psi's own curvature in G.
 """
 
 from __future__ import annotations
