@@ -34,7 +34,10 @@ from jaxstrip._solver import SolverOptions
 
 
 class _StructuredHessianOnly(DarbouxProblem):
-    derivatives = None  # the Newton loop then evaluates grad, constraints and hessian_and_jacobian apart
+    def derivatives(self, z, data, lam, mu):
+        # The gradient and the end conditions apart, by autodiff through the integrator.
+        H, C = self.hessian_and_jacobian(z, data, lam, mu)
+        return jax.grad(self.objective)(z, data, lam, mu), self.constraints(z, data), H, C
 
 
 class _Autodiff(_StructuredHessianOnly):
