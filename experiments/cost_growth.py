@@ -105,8 +105,11 @@ def main(argv=None):
         t_s, t_d, its = nan, nan, 0
         if n <= args.solve_max:
             full = js.Model()  # (the planar example would run the planar reduction by default)
-            sol = js.solve(scene, discretisation=disc, model=full)
-            t_s = median(lambda: js.solve(scene, discretisation=disc, model=full).energy, repeat=3)
+            # (Without the error estimate: the cost of the iteration, not whether n = 10 resolves it.)
+            sol = js.solve(scene, discretisation=disc, model=full, accuracy=None)
+            # (stats read: the Hessian diagnostics are evaluated on first access, part of a solve's cost here.)
+            t_s = median(lambda: js.solve(scene, discretisation=disc, model=full, accuracy=None).stats["stable"],
+                         repeat=3)
             its = int(sol.stats["iterations"])
             diag = jax.jit(lambda H, C: _hessian_diagnostics(H, C, P.metric()))
             t_d = median(lambda: diag(sol.hessian, sol.constraint_jacobian), repeat=3)
