@@ -586,13 +586,23 @@ class Kinematics:
         Wt = jnp.einsum("nba,nbc,ndc->nad", nodes[:-1], M, _rigid_inverse(P))
         hy = hy + _pairing_hessian(om, D, Wt)
         Z = Z + jnp.einsum("npq,nqa->npa", jnp.einsum("nab,pqab->npq", M, _GENERATOR_PRODUCTS), zeta)
-        S = jnp.asarray(self.step_selection(free_full))  # (N, 2q, n_free)
-        Js = jnp.einsum("npa,nam->npm", zeta, S)
-        K = jnp.cumsum(Js, axis=0) - Js  # the steps before each step
-        g = jnp.einsum("na,nam->m", gy, S)
-        H = jnp.einsum("nam,nak->mk", S, jnp.einsum("nab,nbk->nak", hy, S))
-        X = jnp.einsum("nca,nak->ck", jnp.einsum("npc,npa->nca", K, Z), S)
-        return g, H + X + X.T
+        # Gathered per knot span (its steps share its controls, as in ``end_derivatives``): the
+        # pairs i < l within a span through the prefix sums of its own zeta_i, the pairs across
+        # spans through the spans' velocity sums and their prefix sums P_J (in the unknowns).
+        sub, q2 = self.substeps, zeta.shape[-1]
+        zeta_s, Z_s = zeta.reshape(-1, sub, 6, q2), Z.reshape(-1, sub, 6, q2)
+        pre = jnp.cumsum(zeta_s, axis=1) - zeta_s
+        within = jnp.einsum("jbpa,jbpc->jac", pre, Z_s)
+        local = jnp.sum(hy.reshape(-1, sub, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
+        S = jnp.asarray(self.span_selection(free_full))  # (N_s, 2q, n_free)
+        Js = jnp.einsum("jpa,jam->jpm", jnp.sum(zeta_s, axis=1), S)
+        P_J = jnp.cumsum(Js, axis=0) - Js  # the spans before each span
+        g = jnp.einsum("ja,jam->m", jnp.sum(gy.reshape(-1, sub, q2), axis=1), S)
+        # sum_J S_J^T L_J S_J + X + X^T = Z + Z^T, X = sum_J P_J^T (sum_{l in J} Z_l) S_J (the
+        # blocks L_J are symmetric).
+        M = jnp.einsum("jpa,jpm->jam", jnp.sum(Z_s, axis=1), P_J)
+        Zm = jnp.einsum("jam,jak->mk", S, 0.5 * jnp.einsum("jab,jbk->jak", local, S) + M)
+        return g, Zm + Zm.T
 
 
 def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_basis) -> Kinematics:
