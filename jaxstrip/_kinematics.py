@@ -379,12 +379,6 @@ class Kinematics:
         S[np.arange(N)[:, None], np.arange(ycols.shape[1])[None, :], ycols] = 1.0
         return S[:, :, np.asarray(free_full)]
 
-    @property
-    def span_cols(self):
-        """(N_s, p + 1): the control values of each knot span (its steps' ``step_cols``; every
-        span has ``substeps`` steps)."""
-        return self.step_cols[:: self.substeps]
-
     def span_selection(self, free_full):
         """``step_selection`` of each knot span's steps (N_s, 2q, n_free): the steps of a span
         share their controls."""
