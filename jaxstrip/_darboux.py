@@ -682,7 +682,7 @@ class DarbouxProblem:
         SpanHessian equals ``derivatives``' H (tests/test_structured.py)."""
         q = self.disc.degree + 1
         e = self._end_pieces(z, data, lam, mu)
-        local, E = self.kinematics.span_pieces(e)
+        local, E, _ = self.kinematics.span_pieces(e["eta"], jnp.einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
         # Problem-local [kappa_n (q), d0 (q)] -> interleaved (2 r + field) within a span.
         perm = np.ravel(np.stack([np.arange(q), q + np.arange(q)], axis=1))
         local = local[:, perm][:, :, perm] + self._energy_blocks(z, data)

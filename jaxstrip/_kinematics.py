@@ -422,38 +422,44 @@ class Kinematics:
         the gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in
         the unknowns."""
         e = self._end_pieces(control, data, psi, lam, mu)
-        Q = e["Q"]
-        local, E = self.span_pieces(e)
+        local, E, QE = self.span_pieces(e["eta"], jnp.einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
         if span_blocks is not None:
             local = local + span_blocks
-        # Each span's controls among the free unknowns: a constant one-hot S_J (2q, n_free), so
-        # that scattering and assembling are contractions (dots), not scatter-adds (slow on CPU).
-        S = jnp.asarray(self.span_selection(free_full))
-        Js = jnp.einsum("jpa,jam->jpm", E, S)  # (N_s, 6, n_free)
+        H, Js = self.assemble_pairs(local, E, QE, free_full)
         J = jnp.sum(Js, axis=0)  # the Jacobian of G in end axes
         C = e["A"] @ J
-        # Pairs of steps in different spans J < K: X = sum_K P_K^T Q E_K S_K.
-        P = jnp.cumsum(Js, axis=0) - Js
-        M = jnp.einsum("jpc,pq,jqa->jac", P, Q, E)  # (N_s, 2q, n_free)
-        # sum_J S_J^T L_J S_J + X + X^T = Z + Z^T with Z = sum_J S_J^T (L_J S_J / 2 + M_J): one
-        # contraction (the blocks L_J are symmetric).
-        Z = jnp.einsum("jam,jak->mk", S, 0.5 * jnp.einsum("jab,jbk->jak", local, S) + M)
-        H = Z + Z.T + J.T @ e["Sg"] @ J
+        H = H + J.T @ e["Sg"] @ J
         if mu is None:
             return e["c"], C, H
         return e["c"], C, H, e["g_twist"] @ J
 
-    def span_pieces(self, e):
-        """The per-span form of ``_end_pieces``' per-step second variation ``e``: each span's own
-        blocks (N_s, 2q, 2q), its steps' second variations and the pairs of its substeps a < b,
-        and the spans' velocities in the end frame E_J = sum_{j in J} eta_j (N_s, 6, 2q), in the
-        span's [kappa_n (q), second field (q)] order (``end_derivatives``)."""
-        q2 = e["eta"].shape[-1]
-        eta = e["eta"].reshape(-1, self.substeps, 6, q2)  # (N_s, substeps, 6, 2q)
-        pre = jnp.cumsum(eta, axis=1) - eta
-        within = jnp.einsum("jbpa,pq,jbqc->jac", pre, e["Q"], eta)
-        local = jnp.sum(e["hj"].reshape(-1, self.substeps, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
-        return local, jnp.sum(eta, axis=1)
+    def span_pieces(self, vel, Z, h):
+        """The per-span form of a second variation  sum_j y_j^T h_j y_j + 2 sum_{j<k} (vel_j y_j) . (Z_k y_k)
+        over the steps (vel, Z (N, 6, 2q): the steps' velocities and their pairing with a later
+        factor; h (N, 2q, 2q)): each span's own blocks (N_s, 2q, 2q), its steps' h_j and the pairs
+        of its substeps a < b, and the spans' sums of vel and Z (N_s, 6, 2q), in the span's
+        [kappa_n (q), second field (q)] order (``assemble_pairs``)."""
+        sub, q2 = self.substeps, vel.shape[-1]
+        v, z = vel.reshape(-1, sub, 6, q2), Z.reshape(-1, sub, 6, q2)
+        pre = jnp.cumsum(v, axis=1) - v
+        within = jnp.einsum("jbpa,jbpc->jac", pre, z)
+        local = jnp.sum(h.reshape(-1, sub, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
+        return local, jnp.sum(v, axis=1), jnp.sum(z, axis=1)
+
+    def assemble_pairs(self, local, E, Z, free_full):
+        """The dense matrix (n_free, n_free) of ``span_pieces``' second variation, and the spans'
+        velocities in the unknowns Js (N_s, 6, n_free).  Each span's controls among the free
+        unknowns are a constant one-hot S_J (2q, n_free), so that scattering and assembling are
+        contractions (dots), not scatter-adds (slow on CPU); with the prefix sums P_J of Js over
+        the spans before J, sum_J S_J^T L_J S_J + X + X^T (X = sum_J P_J^T Z_J S_J, the pairs in
+        different spans) is Z + Z^T with Z = sum_J S_J^T (L_J S_J / 2 + Z_J^T P_J): one
+        contraction (the blocks L_J are symmetric)."""
+        S = jnp.asarray(self.span_selection(free_full))
+        Js = jnp.einsum("jpa,jam->jpm", E, S)
+        P = jnp.cumsum(Js, axis=0) - Js
+        M = jnp.einsum("jpa,jpm->jam", Z, P)
+        Zm = jnp.einsum("jam,jak->mk", S, 0.5 * jnp.einsum("jab,jbk->jak", local, S) + M)
+        return Zm + Zm.T, Js
 
     def _end_pieces(self, control, data, psi, lam, mu):
         """The per-step pieces of ``end_derivatives`` (its docstring has the formulas) for the end
@@ -580,23 +586,11 @@ class Kinematics:
         Wt = jnp.einsum("nba,nbc,ndc->nad", nodes[:-1], M, _rigid_inverse(P))
         hy = hy + _pairing_hessian(om, D, Wt)
         Z = Z + jnp.einsum("npq,nqa->npa", jnp.einsum("nab,pqab->npq", M, _GENERATOR_PRODUCTS), zeta)
-        # Gathered per knot span (its steps share its controls, as in ``end_derivatives``): the
-        # pairs i < l within a span through the prefix sums of its own zeta_i, the pairs across
-        # spans through the spans' velocity sums and their prefix sums P_J (in the unknowns).
-        sub, q2 = self.substeps, zeta.shape[-1]
-        zeta_s, Z_s = zeta.reshape(-1, sub, 6, q2), Z.reshape(-1, sub, 6, q2)
-        pre = jnp.cumsum(zeta_s, axis=1) - zeta_s
-        within = jnp.einsum("jbpa,jbpc->jac", pre, Z_s)
-        local = jnp.sum(hy.reshape(-1, sub, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
-        S = jnp.asarray(self.span_selection(free_full))  # (N_s, 2q, n_free)
-        Js = jnp.einsum("jpa,jam->jpm", jnp.sum(zeta_s, axis=1), S)
-        P_J = jnp.cumsum(Js, axis=0) - Js  # the spans before each span
-        g = jnp.einsum("ja,jam->m", jnp.sum(gy.reshape(-1, sub, q2), axis=1), S)
-        # sum_J S_J^T L_J S_J + X + X^T = Z + Z^T, X = sum_J P_J^T (sum_{l in J} Z_l) S_J (the
-        # blocks L_J are symmetric).
-        M = jnp.einsum("jpa,jpm->jam", jnp.sum(Z_s, axis=1), P_J)
-        Zm = jnp.einsum("jam,jak->mk", S, 0.5 * jnp.einsum("jab,jbk->jak", local, S) + M)
-        return g, Zm + Zm.T
+        # Gathered per knot span (its steps share its controls, as in ``end_derivatives``).
+        H, _ = self.assemble_pairs(*self.span_pieces(zeta, Z, hy), free_full)
+        S = jnp.asarray(self.span_selection(free_full))
+        g = jnp.einsum("ja,jam->m", jnp.sum(gy.reshape(-1, self.substeps, gy.shape[-1]), axis=1), S)
+        return g, H
 
 
 def make_kinematics(basis: Basis, substeps: int, grid: np.ndarray, uses_local_basis) -> Kinematics:
