@@ -58,6 +58,47 @@ def small_matvec(A, v):
     return jnp.sum(A * v[..., None, :], axis=-1)
 
 
+def small_einsum(spec: str, *operands):
+    """``jnp.einsum(spec, *operands)`` for small operands, as broadcast products and sums, the
+    operands taken pairwise from the left (each pair summed over the letters that neither the
+    output nor a later operand has).  Explicit specs only (``"nab,nbc->nac"``: no ellipsis, no
+    letter twice in one operand).
+
+    For the per-step blocks of the derivatives pass (batches of 4 x 4, 6 x 6 and 6 x 2q
+    matrices), a dot is a library call with a fixed cost of tens of microseconds on XLA:CPU,
+    three to four times the cost of the same product written element-wise, which also fuses with
+    its neighbours.  Large contractions (the assembly's one-hot products over the unknowns) stay
+    dots: element-wise they cost more than the library call."""
+    inputs, out = spec.replace(" ", "").split("->")
+    terms = list(zip(inputs.split(","), (jnp.asarray(x) for x in operands), strict=True))
+    for letters, x in terms:
+        if x.ndim != len(letters) or len(set(letters)) != len(letters):
+            raise ValueError(f"small_einsum: operand {letters!r} of {spec!r} has shape {x.shape}")
+    while len(terms) > 1:
+        (la, a), (lb, b) = terms[0], terms[1]
+        later = "".join(s for s, _ in terms[2:]) + out
+        both = la + "".join(c for c in lb if c not in la)
+        kept = "".join(c for c in both if c in later)
+        union = kept + "".join(c for c in both if c not in later)  # (the summed letters minor-most)
+        prod = _spread(a, la, union) * _spread(b, lb, union)
+        summed = tuple(range(len(kept), len(union)))
+        terms = [(kept, jnp.sum(prod, axis=summed) if summed else prod)] + terms[2:]
+    letters, x = terms[0]
+    summed = tuple(i for i, c in enumerate(letters) if c not in out)
+    if summed:
+        x = jnp.sum(x, axis=summed)
+        letters = "".join(c for c in letters if c in out)
+    return jnp.transpose(x, [letters.index(c) for c in out])
+
+
+def _spread(x, letters, union):
+    """x (indexed by ``letters``) transposed into ``union``'s order, with unit axes for the
+    letters it lacks (for broadcasting)."""
+    own = [c for c in union if c in letters]
+    x = jnp.transpose(x, [letters.index(c) for c in own])
+    return jnp.reshape(x, [x.shape[own.index(c)] if c in letters else 1 for c in union])
+
+
 def rotation_matrix(w):
     """exp([w]_x): rotation by the angle |w| about the axis w/|w| (Rodrigues), smooth at w = 0."""
     th2 = jnp.sum(w * w, axis=-1)[..., None, None]

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, subdivide
-from ._geometry import _SO3_GENERATORS, frame_matrix
+from ._geometry import _SO3_GENERATORS, frame_matrix, small_einsum
 from ._lie import (MAGNUS_NODES, Jet, exp_pairing_derivatives, jet_bracket, magnus6, prefix_compose, prefix_matmul,
                    product, se3_exp, small_matmul, small_matvec)
 
@@ -56,7 +56,7 @@ for _i in range(3):
 def _moved(G, xi):
     """G (I + hat(xi)): the pose G (4 x 4) moved by the body velocity xi (6,), to first order
     (derivatives in xi at 0 are those of G exp(hat(xi)))."""
-    return G + G @ jnp.einsum("p,pab->ab", xi, jnp.asarray(_SE3_GENERATORS))
+    return G + small_matmul(G, small_einsum("p,pab->ab", xi, _SE3_GENERATORS))
 
 
 def _se3_matrix(xi):
@@ -84,9 +84,9 @@ def _body_velocities(om, D):
     the 6 directions of r)."""
     T = _se3_matrix(om.x)
     dT = jax.vmap(lambda d: jax.jvp(_se3_matrix, (om.x,), (d,))[1], in_axes=1, out_axes=-1)(om.d)
-    dT = jnp.einsum("nabr,nry->naby", dT, D)
+    dT = small_einsum("nabr,nry->naby", dT, D)
     Rt = jnp.swapaxes(T[:, :3, :3], 1, 2)
-    Ub = jnp.einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
+    Ub = small_einsum("nij,njkm->nikm", Rt, dT[:, :3, :, :])  # rows of T^{-1} dT (last row 0)
     u = jnp.concatenate([jnp.stack([Ub[:, 2, 1], Ub[:, 0, 2], Ub[:, 1, 0]], axis=1), Ub[:, :, 3]], axis=1)
     return T, u
 
@@ -99,7 +99,7 @@ def _pairing_hessian(om, D, W):
     mapped through r = D y, the exponential's part in closed form (``exp_pairing_derivatives``)."""
     gO, HO = exp_pairing_derivatives(om.x, W)
     hr = jnp.einsum("nak,nkl,nbl->nab", om.d, HO, om.d) + jnp.einsum("nk,nabk->nab", gO, om.dd)
-    return jnp.einsum("nry,nrs,nsx->nyx", D, hr, D)
+    return small_einsum("nry,nrs,nsx->nyx", D, hr, D)
 
 
 def _spatial(P, u):
@@ -422,7 +422,7 @@ class Kinematics:
         the gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in
         the unknowns."""
         e = self._end_pieces(control, data, psi, lam, mu)
-        local, E, QE = self.span_pieces(e["eta"], jnp.einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
+        local, E, QE = self.span_pieces(e["eta"], small_einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
         if span_blocks is not None:
             local = local + span_blocks
         H, Js = self.assemble_pairs(local, E, QE, free_full)
@@ -442,7 +442,7 @@ class Kinematics:
         sub, q2 = self.substeps, vel.shape[-1]
         v, z = vel.reshape(-1, sub, 6, q2), Z.reshape(-1, sub, 6, q2)
         pre = jnp.cumsum(v, axis=1) - v
-        within = jnp.einsum("jbpa,jbpc->jac", pre, z)
+        within = small_einsum("jbpa,jbpc->jac", pre, z)
         local = jnp.sum(h.reshape(-1, sub, q2, q2), axis=1) + within + jnp.swapaxes(within, 1, 2)
         return local, jnp.sum(v, axis=1), jnp.sum(z, axis=1)
 
@@ -483,8 +483,8 @@ class Kinematics:
         # T_{j+1} .. T_N = (T_1 .. T_j)^-1 G (rigid motions: the inverse is a transpose; one
         # scan instead of a second one in reverse).
         Rp, pp = P[:, :3, :3], P[:, :3, 3]
-        Rs = jnp.einsum("nji,jk->nik", Rp, G[:3, :3])
-        ps = jnp.einsum("nji,nj->ni", Rp, G[None, :3, 3] - pp)
+        Rs = small_einsum("nji,jk->nik", Rp, G[:3, :3])
+        ps = small_einsum("nji,nj->ni", Rp, G[None, :3, 3] - pp)
         after = jnp.concatenate([jnp.concatenate([Rs, ps[:, :, None]], 2),
                                  jnp.broadcast_to(G[3:], (T.shape[0], 1, 4))], 1)
 
@@ -495,8 +495,8 @@ class Kinematics:
         # Body velocities of each step, carried to the end frame.
         Ra, pa = after[:, :3, :3], after[:, :3, 3]
         w_, v_ = u[:, :3], u[:, 3:]  # (N, 3, 2q)
-        eta = jnp.concatenate([jnp.einsum("nji,njm->nim", Ra, w_),
-                               jnp.einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
+        eta = jnp.concatenate([small_einsum("nji,njm->nim", Ra, w_),
+                               small_einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
         gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
 
         xi0 = jnp.zeros(6, T.dtype)
@@ -508,20 +508,20 @@ class Kinematics:
         # First and second derivatives of (c, load) in the body velocity, in one forward-over-forward pass.
         (Hc, Hl), (A, _) = jax.jacfwd(slopes, has_aux=True)(xi0)  # (m, 6, 6), (6, 6); A (m, 6)
         # Per-step second derivatives, at the transported weights W_j.
-        Wj = jnp.einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
+        Wj = small_einsum("nba,bc,ndc->nad", before, W, after)  # before^T W after^T
         # d^2 <W_j, exp(Omega(r))> / dr^2 = DOmega^T (d^2 <W_j, exp> / dOmega^2) DOmega
         #                                     + (d <W_j, exp> / dOmega) . d^2 Omega / dr^2,
         # the exponential's part in closed form (``exp_pairing_derivatives``).
         hj = _pairing_hessian(om, D, Wj)
-        Wt = G.T @ W
-        Q = jnp.einsum("ab,pac,qcb->pq", Wt, gens, gens)
-        Sg = jnp.einsum("m,mpq->pq", lam, Hc) + Hl
+        Wt = small_matmul(G.T, W)
+        Q = small_einsum("ab,pqab->pq", Wt, _GENERATOR_PRODUCTS)
+        Sg = small_einsum("m,mpq->pq", lam, Hc) + Hl
         out = dict(c=c, A=A, eta=eta, hj=hj, Q=Q, Sg=Sg)
         if mu is not None:
             # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
             # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
             W2 = pull((lam + mu * c, jnp.ones((), T.dtype)))[0]
-            out["g_twist"] = jnp.einsum("ab,pab->p", G.T @ W2, gens)
+            out["g_twist"] = small_einsum("ab,pab->p", small_matmul(G.T, W2), gens)
         return out
 
 

@@ -7,9 +7,10 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxstrip._darboux import rotation_condition
-from jaxstrip._geometry import rotation_log, rotation_matrix, rotation_quaternion
+from jaxstrip._geometry import rotation_log, rotation_matrix, rotation_quaternion, small_einsum
 
 
 def _vee_skew(R):
@@ -86,3 +87,29 @@ def test_rotational_end_condition_vanishes_only_at_the_identity():
                        / (2.0 * h) for e in E], axis=1)
         assert np.all(np.isfinite(J))
         np.testing.assert_allclose(J, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("spec, shapes", [
+    ("nabr,nry->naby", [(5, 4, 4, 6), (5, 6, 12)]),  # the steps' matrix velocities through D
+    ("nry,nrs,nsx->nyx", [(5, 6, 12), (5, 6, 6), (5, 6, 12)]),  # a congruence, three operands
+    ("nba,bc,ndc->nad", [(5, 4, 4), (4, 4), (5, 4, 4)]),  # an unbatched middle operand
+    ("ab,pqab->pq", [(4, 4), (6, 6, 4, 4)]),  # a full contraction of the pair's own axes
+    ("p,pab->ab", [(6,), (6, 4, 4)]),
+    ("jbpa,jbpc->jac", [(3, 4, 6, 12), (3, 4, 6, 12)]),  # two summed letters
+    ("nij->nji", [(5, 3, 4)]),  # one operand: a transpose
+    ("nij->n", [(5, 3, 4)]),  # one operand: a sum
+])
+def test_small_einsum_equals_einsum(spec, shapes):
+    """The element-wise contraction of the derivatives pass against numpy's einsum (an
+    independent implementation), for each pattern it is used with."""
+    rng = np.random.default_rng(7)
+    ops = [rng.standard_normal(s) for s in shapes]
+    got = np.asarray(jax.jit(lambda *x: small_einsum(spec, *x))(*ops))
+    want = np.einsum(spec, *ops)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+
+
+def test_small_einsum_rejects_operands_that_do_not_match_the_spec():
+    with pytest.raises(ValueError, match="operand 'nab' of 'nab,nbc->nac' has shape"):
+        small_einsum("nab,nbc->nac", np.zeros((2, 3)), np.zeros((2, 3, 4)))
