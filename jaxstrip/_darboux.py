@@ -710,6 +710,8 @@ class DarbouxProblem:
         else:
             pair = lambda u, v: jnp.concatenate([u, v], axis=1)  # noqa: E731
         M = jnp.stack([pair(B0, zq), pair(zq, B0), pair(zq, B1)], axis=1)  # (Q, 3, 2q)
+        # (A dot, not ``_geometry.small_einsum``: element-wise, XLA would fuse the density's point
+        # Hessians hp into the product and evaluate them again for every entry.)
         blocks = jnp.einsum("g,gia,gij,gjb->gab", jnp.asarray(b.weight), M, hp, M)
         return blocks.reshape(b.n_elem, b.n_gauss, 2 * q, 2 * q).sum(axis=1)
 

@@ -98,6 +98,8 @@ def _pairing_hessian(om, D, W):
 
     mapped through r = D y, the exponential's part in closed form (``exp_pairing_derivatives``)."""
     gO, HO = exp_pairing_derivatives(om.x, W)
+    # (Dots, not ``small_einsum``: written element-wise, XLA fuses the long closed-form
+    # expressions of HO and gO into the product and evaluates them again for every entry.)
     hr = jnp.einsum("nak,nkl,nbl->nab", om.d, HO, om.d) + jnp.einsum("nk,nabk->nab", gO, om.dd)
     return small_einsum("nry,nrs,nsx->nyx", D, hr, D)
 
