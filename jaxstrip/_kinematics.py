@@ -108,15 +108,15 @@ def _spatial(P, u):
     """Body velocities u (m, 6, k) of frames at the poses P (m, 4, 4), in the base axes (the
     adjoint action: (R w, R v + p x R w))."""
     R, p = P[:, :3, :3], P[:, :3, 3]
-    w = jnp.einsum("nij,njm->nim", R, u[:, :3])
-    v = jnp.einsum("nij,njm->nim", R, u[:, 3:]) + jnp.cross(p[:, :, None], w, axis=1)
+    w = small_einsum("nij,njm->nim", R, u[:, :3])
+    v = small_einsum("nij,njm->nim", R, u[:, 3:]) + jnp.cross(p[:, :, None], w, axis=1)
     return jnp.concatenate([w, v], axis=1)
 
 
 def _rigid_inverse(P):
     """Inverses of rigid motions P (m, 4, 4): [[R^T, -R^T p], [0, 1]]."""
     Rt = jnp.swapaxes(P[:, :3, :3], 1, 2)
-    p = -jnp.einsum("nij,nj->ni", Rt, P[:, :3, 3])
+    p = -small_einsum("nij,nj->ni", Rt, P[:, :3, 3])
     return jnp.concatenate([jnp.concatenate([Rt, p[:, :, None]], 2), P[:, 3:]], 1)
 
 
@@ -563,7 +563,7 @@ class Kinematics:
         # W G^T of the points at each node (N + 1, 4, 4), and the partial steps' pieces.
         at_node = jnp.zeros((N + 1, 4, 4), T.dtype)
         if node_weights is not None:
-            at_node = at_node + jnp.einsum("jab,jcb->jac", node_weights, nodes)
+            at_node = at_node + small_einsum("jab,jcb->jac", node_weights, nodes)
         gy = hy = Z = 0.0
         if leaves is not None:
             m, h, local, W = leaves
@@ -572,22 +572,22 @@ class Kinematics:
             om_k = self._step_jets(r_k, kg0, h)
             E, u_k = _body_velocities(om_k, D_k)
             base = nodes[m]
-            G = jnp.einsum("kab,kbc->kac", base, E)
+            G = small_einsum("kab,kbc->kac", base, E)
             zeta_k = _spatial(G, u_k)
-            WG = jnp.einsum("kab,kcb->kac", W, G)
+            WG = small_einsum("kab,kcb->kac", W, G)
             # (Per step: the partial steps inside it, summed by a constant one-hot matrix.)
             onehot = jnp.asarray((np.arange(N)[:, None] == m[None, :]).astype(float))
             at_node = at_node + jnp.einsum("jk,kab->jab", jnp.asarray((np.arange(N + 1)[:, None] == m[None, :]).astype(float)), WG)
-            gy = jnp.einsum("jk,kpa,kp->ja", onehot, zeta_k, jnp.einsum("kab,pab->kp", WG, _SE3_GENERATORS))
-            hy = jnp.einsum("jk,kab->jab", onehot, _pairing_hessian(om_k, D_k, jnp.einsum("kba,kbc->kac", base, W)))
+            gy = jnp.einsum("jk,kpa,kp->ja", onehot, zeta_k, small_einsum("kab,pab->kp", WG, _SE3_GENERATORS))
+            hy = jnp.einsum("jk,kab->jab", onehot, _pairing_hessian(om_k, D_k, small_einsum("kba,kbc->kac", base, W)))
             Z = jnp.einsum("jk,kpq,kqa->jpa", onehot,
-                           jnp.einsum("kab,pqab->kpq", WG, _GENERATOR_PRODUCTS), zeta_k)
+                           small_einsum("kab,pqab->kpq", WG, _GENERATOR_PRODUCTS), zeta_k)
         # M_i: the points beyond step i (at nodes i + 1 .. N), a suffix sum.
         M = jnp.cumsum(at_node[::-1], axis=0)[::-1][1:]
-        gy = gy + jnp.einsum("npa,np->na", zeta, jnp.einsum("nab,pab->np", M, _SE3_GENERATORS))
-        Wt = jnp.einsum("nba,nbc,ndc->nad", nodes[:-1], M, _rigid_inverse(P))
+        gy = gy + small_einsum("npa,np->na", zeta, small_einsum("nab,pab->np", M, _SE3_GENERATORS))
+        Wt = small_einsum("nba,nbc,ndc->nad", nodes[:-1], M, _rigid_inverse(P))
         hy = hy + _pairing_hessian(om, D, Wt)
-        Z = Z + jnp.einsum("npq,nqa->npa", jnp.einsum("nab,pqab->npq", M, _GENERATOR_PRODUCTS), zeta)
+        Z = Z + small_einsum("npq,nqa->npa", small_einsum("nab,pqab->npq", M, _GENERATOR_PRODUCTS), zeta)
         # Gathered per knot span (its steps share its controls, as in ``end_derivatives``).
         H, _ = self.assemble_pairs(*self.span_pieces(zeta, Z, hy), free_full)
         S = jnp.asarray(self.span_selection(free_full))
