@@ -19,14 +19,11 @@ perturbed start state as there.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from compare_revisions import _start, alternate
 
 HERE = Path(__file__).resolve().parents[1]
 
@@ -47,8 +44,8 @@ z = problem.compress(sol.control, data)
 fine = _refined_problem(problem)
 zf = fine.compress(tuple(jnp.asarray(prolongation(problem.disc)) @ f for f in problem.expand(z, data)), data)
 passes = []
-if sys.argv[3] == "loads":
-    sys.path.insert(0, sys.argv[4])
+if sys.argv[1] == "loads":
+    sys.path.insert(0, sys.argv[2])
     import load_derivatives
     from jaxstrip._plan import plan
     from jaxstrip._solve import _default_start
@@ -62,10 +59,9 @@ else:
     for p, zz in ((problem, z), (fine, zf)):
         call = (zz, data, sol.multipliers, sol.penalty)
         passes.append((jax.jit(p.derivatives).lower(*call).compile(dict(CPU_OPTIONS)), call))
-np.save(sys.argv[1], np.asarray(passes[0][0](*passes[0][1])[2]))
-print("ready", flush=True)
-calls = int(sys.argv[2])
-for _ in sys.stdin:
+print(json.dumps({"ready": True, "hessian": np.asarray(passes[0][0](*passes[0][1])[2]).tolist()}), flush=True)
+for line in sys.stdin:
+    calls = int(line)
     out = []
     for ex, call in passes:
         ts = []
@@ -85,27 +81,11 @@ def main(argv=None):
     ap.add_argument("--calls", type=int, default=60)
     ap.add_argument("--loads", action="store_true")
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory() as tmp:
-        workers, hessians = [], []
-        for i, tree in enumerate((str(HERE), args.other)):
-            env = dict(os.environ, PYTHONPATH=tree)  # (run in tmp: "python -c" puts its folder first on the path)
-            path = f"{tmp}/H{i}.npy"
-            w = subprocess.Popen([sys.executable, "-c", WORKER, path, str(args.calls),
-                                  "loads" if args.loads else "clamps", str(HERE / "experiments")], stdin=subprocess.PIPE,
-                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, cwd=tmp)
-            if w.stdout.readline().strip() != "ready":
-                raise SystemExit(f"the worker on {tree} did not start")
-            workers.append(w)
-            hessians.append(np.load(path))
-        times = [[], []]
-        for k in range(args.rounds):
-            for i in ((0, 1) if k % 2 == 0 else (1, 0)):
-                workers[i].stdin.write("go\n")
-                workers[i].stdin.flush()
-                times[i].append(json.loads(workers[i].stdout.readline()))
-        for w in workers:
-            w.stdin.close()
-            w.wait()
+    argv = ("loads" if args.loads else "clamps", str(HERE / "experiments"))
+    new, _, ready_new = _start(HERE, WORKER, argv)
+    old, _, ready_old = _start(Path(args.other).resolve(), WORKER, argv)
+    hessians = [np.asarray(ready_new["hessian"]), np.asarray(ready_old["hessian"])]
+    times = alternate(new, old, args.rounds, args.calls)
     new, old = np.array(times[0]), np.array(times[1])
     diff = np.max(np.abs(hessians[0] - hessians[1])) / np.max(np.abs(hessians[1]))
     first = "the first loaded scene" if args.loads else "24"

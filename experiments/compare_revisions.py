@@ -60,22 +60,41 @@ for line in sys.stdin:
 """
 
 
-def _start(tree: Path):
+def _start(tree: Path, worker: str = WORKER, argv=()):
+    """A worker process importing jaxstrip from ``tree`` (run in it: ``python -c`` puts its folder
+    first on the path); returns it, the messages it printed before ready, and the ready message."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    p = subprocess.Popen([sys.executable, "-c", WORKER], cwd=str(tree), env=env, stdin=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, "-c", worker, *argv], cwd=str(tree), env=env, stdin=subprocess.PIPE,
                          stdout=subprocess.PIPE, text=True)
-    energies = []
+    messages = []
     while True:
         msg = json.loads(p.stdout.readline())
         if "ready" in msg:
-            return p, energies, msg["ready"]
-        energies.append(msg["energy"])
+            return p, messages, msg
+        messages.append(msg)
 
 
-def _round(p, burst):
-    p.stdin.write(f"{burst}\n")
+def _round(p, request):
+    p.stdin.write(f"{request}\n")
     p.stdin.flush()
     return json.loads(p.stdout.readline())
+
+
+def alternate(new, old, rounds, request):
+    """``rounds`` rounds in which each worker answers ``request`` once, the side going first
+    alternating; the two workers' answers (lists), then both workers closed."""
+    answers_new, answers_old = [], []
+    for i in range(rounds):
+        if i % 2 == 0:
+            answers_new.append(_round(new, request))
+            answers_old.append(_round(old, request))
+        else:
+            answers_old.append(_round(old, request))
+            answers_new.append(_round(new, request))
+    for p in (new, old):
+        p.stdin.close()
+        p.wait()
+    return answers_new, answers_old
 
 
 def main(argv=None):
@@ -84,24 +103,15 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=24)
     ap.add_argument("--burst", type=int, default=10)
     args = ap.parse_args(argv)
-    new, e_new, cases = _start(HERE)
-    old, e_old, _ = _start(args.base.resolve())
-    for a, b in zip(e_new, e_old):
+    new, m_new, ready = _start(HERE)
+    old, m_old, _ = _start(args.base.resolve())
+    cases = ready["ready"]
+    for a, b in zip((m["energy"] for m in m_new), (m["energy"] for m in m_old)):
         rel = max(abs(a[1] / b[1] - 1.0), abs(a[2] / b[2] - 1.0))
         print(f"{a[0]}: energies (default start, incremental) agree to {rel:.1e}")
-    rows = {k: ([], [], []) for k in cases}
-    for i in range(args.rounds):
-        # (Alternate which side goes first.)
-        first, second = (new, old) if i % 2 == 0 else (old, new)
-        r1, r2 = _round(first, args.burst), _round(second, args.burst)
-        rn, ro = (r1, r2) if i % 2 == 0 else (r2, r1)
-        for k in cases:
-            rows[k][0].append(rn[k])
-            rows[k][1].append(ro[k])
-            rows[k][2].append(rn[k] / ro[k])
-    for p in (new, old):
-        p.stdin.close()
-        p.wait()
+    answers_new, answers_old = alternate(new, old, args.rounds, args.burst)
+    rows = {k: ([rn[k] for rn in answers_new], [ro[k] for ro in answers_old],
+                [rn[k] / ro[k] for rn, ro in zip(answers_new, answers_old)]) for k in cases}
     print(f"\n{args.rounds} rounds, bursts of {args.burst} solves (medians)\n")
     print("| solve | this tree (ms) | base (ms) | ratio new / old |\n|---|---|---|---|")
     for k, (a, b, r) in rows.items():

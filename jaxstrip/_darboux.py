@@ -47,7 +47,7 @@ import numpy as np
 
 from ._basis import Basis, _design, evaluate_basis, make_basis, subdivide
 from ._clamps import end_pose_error, end_terms, merit_scale
-from ._geometry import frame_matrix, small_einsum
+from ._geometry import frame_matrix
 from ._energy import bending_density, regularity_variable
 from ._kinematics import TWIST, Kinematics, _moved, make_kinematics
 from ._lie import MAGNUS_NODES
@@ -682,7 +682,7 @@ class DarbouxProblem:
         SpanHessian equals ``derivatives``' H (tests/test_structured.py)."""
         q = self.disc.degree + 1
         e = self._end_pieces(z, data, lam, mu)
-        local, E, _ = self.kinematics.span_pieces(e["eta"], small_einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
+        local, E, _ = self.kinematics.end_span_pieces(e)
         # Problem-local [kappa_n (q), d0 (q)] -> interleaved (2 r + field) within a span.
         perm = np.ravel(np.stack([np.arange(q), q + np.arange(q)], axis=1))
         local = local[:, perm][:, :, perm] + self._energy_blocks(z, data)

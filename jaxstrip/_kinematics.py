@@ -424,7 +424,7 @@ class Kinematics:
         the gradient of the end part of the augmented Lagrangian (``_end_pieces``' g_twist) in
         the unknowns."""
         e = self._end_pieces(control, data, psi, lam, mu)
-        local, E, QE = self.span_pieces(e["eta"], small_einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
+        local, E, QE = self.end_span_pieces(e)
         if span_blocks is not None:
             local = local + span_blocks
         H, Js = self.assemble_pairs(local, E, QE, free_full)
@@ -434,6 +434,11 @@ class Kinematics:
         if mu is None:
             return e["c"], C, H
         return e["c"], C, H, e["g_twist"] @ J
+
+    def end_span_pieces(self, e):
+        """``span_pieces`` of ``_end_pieces``' second variation ``e``: the steps' end-frame
+        velocities eta_j paired with the later ones through Q."""
+        return self.span_pieces(e["eta"], small_einsum("pq,nqa->npa", e["Q"], e["eta"]), e["hj"])
 
     def span_pieces(self, vel, Z, h):
         """The per-span form of a second variation  sum_j y_j^T h_j y_j + 2 sum_{j<k} (vel_j y_j) . (Z_k y_k)
@@ -499,7 +504,6 @@ class Kinematics:
         w_, v_ = u[:, :3], u[:, 3:]  # (N, 3, 2q)
         eta = jnp.concatenate([small_einsum("nji,njm->nim", Ra, w_),
                                small_einsum("nji,njm->nim", Ra, v_ - jnp.cross(pa[:, :, None], w_, axis=1))], axis=1)
-        gens = jnp.asarray(_SE3_GENERATORS)  # (6, 4, 4)
 
         xi0 = jnp.zeros(6, T.dtype)
 
@@ -523,7 +527,7 @@ class Kinematics:
             # The gradient of (lam + mu c) . c + load potential, whose value is the augmented
             # Lagrangian's end part up to mu/2 |c|^2: d psi = <W', G hat(J dz)>.
             W2 = pull((lam + mu * c, jnp.ones((), T.dtype)))[0]
-            out["g_twist"] = small_einsum("ab,pab->p", small_matmul(G.T, W2), gens)
+            out["g_twist"] = small_einsum("ab,pab->p", small_matmul(G.T, W2), _SE3_GENERATORS)
         return out
 
 
