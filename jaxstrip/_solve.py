@@ -436,12 +436,18 @@ def _jacobians_program(problem, full=None):
         if full is not None:
             target = full
             z = full.compress((z, jnp.zeros_like(z)), data)
-            C = jax.jacfwd(lambda z: full.constraints(z, data))(z)
-            g = jax.grad(lambda z: full.objective_and_constraints(z, data, jnp.zeros(C.shape[0]), 0.0)[0])(z)
+            # The full model's derivatives pass at multipliers 0 and at each unit multiplier, as
+            # one batched pass (one copy of the pass in this program, which compiles in about
+            # the time of one): the gradient and C at lam = 0, and, the Hessian of the Lagrangian
+            # being affine in lam, H(lam) = H(0) + sum_i lam_i (H(e_i) - H(0)).
+            k = full.n_constraints
+            units = jnp.concatenate([jnp.zeros((1, k), z.dtype), jnp.eye(k, dtype=z.dtype)])
+            gs, _, Hs, Cs = jax.vmap(lambda l: full.derivatives(z, data, l, 0.0))(units)
+            g, C = gs[0], Cs[0]
             m = jnp.asarray(full.constraint_weights())
             lam = jnp.linalg.lstsq((C * m[:, None]).T, -g)[0]
             mu = jnp.zeros_like(jnp.asarray(mu, float))
-            H, C = full.hessian_and_jacobian(z, data, lam, mu)
+            H = Hs[0] + jnp.einsum("i,iab->ab", lam, Hs[1:] - Hs[0])
         stage = Stage(z=z, lam=lam, mu=mu, result=result, steps=jnp.asarray(0), hessian=H, factor=(), jacobian=C)
 
         def outputs(z, lam, data, extra):

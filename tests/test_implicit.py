@@ -254,7 +254,9 @@ def test_eager_derivatives_of_a_planar_scene(planar_solution):
     in_plane = [0, 2, 3]
     fd = np.stack([(np.asarray(f(h * e)) - np.asarray(f(-h * e))) / (2 * h) for e in np.eye(4)[in_plane]], axis=1)
     scale = np.abs(fd).max(axis=1, keepdims=True)
-    assert np.max(np.abs(J[:, in_plane] - fd) / np.maximum(scale, 1e-12)) < 1e-6
+    # (Outputs that are zero by the mirror symmetry, the out-of-plane ones, have fd = 0 exactly
+    # and derivatives of round-off size: they are compared against 1e-9 of the largest.)
+    assert np.max(np.abs(J[:, in_plane] - fd) / np.maximum(scale, 1e-9 * scale.max())) < 1e-6
     # Across the plane: outputs 0 (energy), 1 and 3 (end force x, z), 5 (start moment y), 7 and 9
     # (midpoint x, z) are even in y; the midpoint's y (output 8) is odd and moves with the end.
     even = [0, 1, 3, 5, 7, 9]
