@@ -247,7 +247,8 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|")
     for label, (tot, loop, end, its, reason) in runs.items():
         cell = lambda x: f"{1e3 * x:.2f} ({x / pass_s:.1f})"  # noqa: E731
-        print(f"| {label} | {cell(tot)} | {cell(loop)} | {cell(end)} | {cell(tot - loop - end)} | {its} | {reason} |")
+        print(f"| {args.example}, {label} | {cell(tot)} | {cell(loop)} | {cell(end)} | {cell(tot - loop - end)} | {its} | "
+              f"{reason} |")
     print("\n| part, compiled alone | ms | in derivatives passes |")
     print("|---|---|---|")
     for label, s in part_s.items():
