@@ -24,8 +24,9 @@ equilibrium, and the derivatives pass alone, so that a solve can be counted in p
 from __future__ import annotations
 
 import argparse
+import ast
 import collections
-import linecache
+import functools
 import os
 import re
 import sys
@@ -79,6 +80,27 @@ def _capture_programs(scene, disc):
     return got
 
 
+@functools.lru_cache(maxsize=None)
+def _functions(path):
+    """The function definitions of a source file: (first line, last line, dotted name within its
+    enclosing functions and classes)."""
+    out = []
+
+    def visit(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                name = prefix + child.name
+                if not isinstance(child, ast.ClassDef):
+                    out.append((child.lineno, child.end_lineno, name))
+                visit(child, name + ".")
+            else:
+                visit(child, prefix)
+
+    with open(path) as f:
+        visit(ast.parse(f.read()), "")
+    return out
+
+
 def _attribution(lowered, top=10):
     """Counts of the lowered program's StableHLO operations by the jaxstrip function that wrote
     them (innermost frame in ``_OWNERS``)."""
@@ -97,11 +119,9 @@ def _attribution(lowered, top=10):
         return acc
 
     def function(path, line):
-        for j in range(line, 0, -1):
-            m = re.match(r"\s*def (\w+)", linecache.getline(path, j))
-            if m:
-                return m.group(1)
-        return "?"
+        # The innermost function definition whose lines contain the line (nested ones too).
+        inside = [f for f in _functions(path) if f[0] <= line <= f[1]]
+        return max(inside)[2] if inside else "?"
 
     counts = collections.Counter()
     for m in re.finditer(r'^\s*(%\S+ = )?"?(stablehlo\.\w+)\b.*loc\(#(loc\d*)\)\s*$', txt, re.M):
