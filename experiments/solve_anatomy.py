@@ -44,6 +44,8 @@ from jaxstrip._solver import RESULTS
 from jaxstrip._plan import make_formulation
 from jaxstrip._solve import _default_start, _mechanics, _refined_problem, _scene_data
 
+from benchmark import timed
+
 # The modules whose functions the attribution names (the solver's and the formulation's).
 _OWNERS = ("_solver.py", "_darboux.py", "_resolution.py", "_solve.py", "_linalg.py", "_structured.py",
            "_kinematics.py", "_diagnostics.py", "_reactions.py", "_energy.py", "_clamps.py")
@@ -130,14 +132,11 @@ def _attribution(lowered, top=10):
     return sum(counts.values()), counts.most_common(top)
 
 
-def _timed(f, repeat):
-    f()
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
+def _refined_start(problem, z, data):
+    """The error estimate's refined problem and z carried onto it (``error_estimate``'s z_f)."""
+    fine = _refined_problem(problem)
+    P = jnp.asarray(prolongation(problem.disc))
+    return fine, fine.compress(tuple(P @ f for f in problem.expand(z, data)), data)
 
 
 def compile_table(scene, disc, problem, data, z, lam, mu):
@@ -151,12 +150,10 @@ def compile_table(scene, disc, problem, data, z, lam, mu):
         inst, fus = _hlo_counts(compiled)
         rows.append((f"solve: {'continuation loop' if name == 'loop' else 'end of the solve'}", lower_s,
                      time.perf_counter() - t, inst, fus))
-        print(rows[-1], flush=True)
     t = time.perf_counter()
     got["meanwhile"]()
     rows.append(("solve: Hessian diagnostics", np.nan, time.perf_counter() - t, np.nan, np.nan))
-    fine = _refined_problem(problem)
-    zf = fine.compress(tuple(jnp.asarray(prolongation(problem.disc)) @ f for f in problem.expand(z, data)), data)
+    fine, zf = _refined_start(problem, z, data)
     parts = [(f"part: derivatives pass (n = {problem.disc.n_control})",
               lambda z, d: problem.derivatives(z, d, lam, mu), (z, data)),
              (f"part: derivatives pass, refined (n = {fine.disc.n_control})",
@@ -168,7 +165,6 @@ def compile_table(scene, disc, problem, data, z, lam, mu):
         t1 = time.perf_counter()
         compiled = lowered.compile(options)
         rows.append((label, t1 - t, time.perf_counter() - t1, *_hlo_counts(compiled)))
-        print(rows[-1], flush=True)
     total, top = _attribution(got["loop"][0])
     return rows, total, top
 
@@ -236,8 +232,7 @@ def main(argv=None):
     problem = sol.meta.problem
     data = _scene_data(scene)
     z, lam, mu = problem.compress(sol.control, data), sol.multipliers, sol.penalty
-    fine = _refined_problem(problem)
-    zf = fine.compress(tuple(jnp.asarray(prolongation(problem.disc)) @ f for f in problem.expand(z, data)), data)
+    fine, zf = _refined_start(problem, z, data)
     zero = ((jnp.zeros(3), jnp.zeros(3)), (jnp.zeros(3), jnp.zeros(3)))
     parts = [("derivatives pass", lambda z, d: problem.derivatives(z, d, lam, mu), (z, data)),
              ("derivatives pass, refined", lambda z, d: fine.derivatives(z, d, lam, 0.0), (zf, data)),
@@ -247,7 +242,8 @@ def main(argv=None):
     part_s = {}
     for label, f, a in parts:
         g = jax.jit(f)
-        part_s[label] = _timed(lambda: jax.block_until_ready(g(*a)), 3 * args.repeat)
+        jax.block_until_ready(g(*a))  # (compiled before it is timed)
+        part_s[label] = timed(lambda: jax.block_until_ready(g(*a)), 3 * args.repeat)[0]
 
     print(f"\nCompile, {args.example} example (n = {disc.n_control}), each program alone, no persistent cache:\n")
     print("| program | trace and lower (s) | compile (s) | HLO instructions | fused kernels |")
